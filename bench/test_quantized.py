@@ -109,7 +109,7 @@ def replay_figures(model: Path, recording: Path) -> dict:
     out = _pcc("replay", str(recording), "--model", str(model), "--speed", "max", "--quiet")
     assert out["frames"] == out["fed"] and out["errors"] == 0, out
     return {"replay_fps": out["fps"], "replay_ms_p50": out["latency_ms_p50"], "replay_ms_p99": out["latency_ms_p99"],
-            "replay_cpu_ms": out["cpu_ms_per_frame"]}
+            "replay_cpu_ms": out["cpu_ms_per_frame"], "replay_model_ms_p50": out["model_ms_p50"]}
 
 
 def live_figures(model: Path, data_dir: Path) -> dict:

@@ -15,7 +15,7 @@ acquisition, and all a replay or a test must provide to drive the service:
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Literal, Protocol
 
@@ -35,6 +35,30 @@ DIAG_FIELDS: dict[str, np.dtype] = {
     "window_start_tap": np.dtype(np.int16),
     "rx_timestamp": np.dtype(np.uint64),  # 40-bit DW1000 RX timestamp, ~15.65 ps units
 }
+#: all of a link's diagnostics as one record: the ring buffer copies a superframe's in one step
+DIAG_DTYPE = np.dtype(list(DIAG_FIELDS.items()))
+
+
+class DiagRecords(Mapping):
+    """`Epoch.diag`: name -> (L,) view of one (L,) `DIAG_DTYPE` array, built per epoch at the cost
+    of one copy instead of one per field (the ring buffer releases 40 epochs a second)."""
+
+    __slots__ = ("records",)
+
+    def __init__(self, records: np.ndarray) -> None:
+        self.records = records
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        try:
+            return self.records[name]
+        except ValueError:
+            raise KeyError(name) from None
+
+    def __iter__(self):
+        return iter(DIAG_FIELDS)
+
+    def __len__(self) -> int:
+        return len(DIAG_FIELDS)
 
 
 @dataclass(frozen=True)
@@ -67,7 +91,7 @@ class Epoch:
     age_frames: np.ndarray
     usable_mask: np.ndarray
     degraded: bool
-    diag: dict[str, np.ndarray]
+    diag: Mapping[str, np.ndarray]
     t_last_report_monotonic: float
     t_emit_monotonic: float
 

@@ -97,26 +97,48 @@ async def replay_recording(path: Path, model_dir: Path | None, speed: float | No
         present: dict[int, bool] = {}
         t_recv: list[float] = []
 
-        def feed() -> int:
-            n = 0
+        def paced(epochs):
+            """The recording's epochs, each stamped as if its last report had just arrived."""
             t0_wall = time.monotonic()
             t0_rec = None
-            for epoch in recording_epochs(path):
+            for n, epoch in enumerate(epochs):
                 if limit_frames is not None and n >= limit_frames:
-                    break
+                    return
                 if speed is not None:
                     t0_rec = epoch.t if t0_rec is None else t0_rec
-                    delay = t0_wall + (epoch.t - t0_rec) / speed - time.monotonic()
-                    if delay > 0:
-                        time.sleep(delay)
+                    yield t0_wall + (epoch.t - t0_rec) / speed - time.monotonic()
+                else:
+                    yield 0.0
                 now = time.monotonic()
-                stamped = dataclasses.replace(epoch, t_last_report_monotonic=now, t_emit_monotonic=now)
+                yield dataclasses.replace(epoch, t_last_report_monotonic=now, t_emit_monotonic=now)
+                if not quiet and (n + 1) % 400 == 0:
+                    print(f"\rreplayed {n + 1} frames", end="", file=sys.stderr, flush=True)
+
+        def feed() -> int:
+            """A slow model (the inference thread): fed from a thread, as a serial link would."""
+            n = 0
+            for item in paced(recording_epochs(path)):
+                if isinstance(item, float):
+                    if item > 0:
+                        time.sleep(item)
+                    continue
                 # paced replay behaves as live (newest wins); max speed waits for the worker instead
-                gateway.worker.submit(stamped, block=speed is None, timeout_s=30)
+                gateway.worker.submit(item, block=speed is None, timeout_s=30)
                 n += 1
-                if not quiet and n % 400 == 0:
-                    print(f"\rreplayed {n} frames", end="", file=sys.stderr, flush=True)
             gateway.worker.drain(30)
+            return n
+
+        async def feed_on_loop() -> int:
+            """A fast model runs inline where the epoch arrives, on the event loop, as live
+            (`InferenceWorker` inline): no thread between the ring buffer and the bus. Each frame
+            yields to the loop once, as the arrival of the next serial report would."""
+            n = 0
+            for item in paced(recording_epochs(path)):
+                if isinstance(item, float):
+                    await asyncio.sleep(max(0.0, item))
+                    continue
+                gateway.on_epoch(item)
+                n += 1
             return n
 
         async def consume() -> None:
@@ -133,7 +155,7 @@ async def replay_recording(path: Path, model_dir: Path | None, speed: float | No
         t_start = time.monotonic()
         cpu_start = time.process_time()  # every thread of this process: what one core would have to do
         try:
-            fed = await asyncio.to_thread(feed)
+            fed = await (feed_on_loop() if gateway.worker.inline else asyncio.to_thread(feed))
             for _ in range(100):  # let the last positions reach the bus
                 if len(positions) + gateway.worker.stats.skipped + gateway.worker.stats.errors >= fed:
                     break
@@ -158,6 +180,8 @@ async def replay_recording(path: Path, model_dir: Path | None, speed: float | No
         "seconds": round(elapsed, 3),
         "fps": round(frames / elapsed, 2) if elapsed > 0 else 0.0,
         "cpu_ms_per_frame": round(cpu_s * 1e3 / frames, 4) if frames else None,
+        # preprocessing + the onnxruntime call inside the pipeline, to set beside the bare call
+        "model_ms_p50": round(float(np.percentile(stats.compute_ms, 50)), 4) if stats.compute_ms else None,
         "latency_ms_p50": round(float(np.percentile(latencies, 50)), 3) if latencies else None,
         "latency_ms_p99": round(float(np.percentile(latencies, 99)), 3) if latencies else None,
         "speed": "max" if speed is None else speed,

@@ -301,7 +301,7 @@ class FramePreprocessor:
             magnitude = magnitude.astype(np.float32)
         # magnitudes are >= 0, so their sum is finite exactly when every tap is (or the sum overflows,
         # which the general path handles too)
-        if math.isfinite(float(magnitude.sum())) and (mask is None or bool(mask.all())):
+        if math.isfinite(float(magnitude.sum())) and (mask is None or np.count_nonzero(mask) == mask.size):
             if pre.kind != PREPROCESSING_KIND:
                 magnitude = pre._levelled(magnitude)
             np.divide(magnitude, self._scale, out=magnitude)

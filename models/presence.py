@@ -134,6 +134,7 @@ class PresenceDetector:
         self._noise_n = 0
         self._frames = np.zeros((s.window_frames, n_links, n_taps), np.float32)
         self._sum = np.zeros((n_links, n_taps), np.float64)
+        self._window_mean = np.zeros((n_links, n_taps), np.float32)  # reused each superframe
         self._n = 0
         self._lag_frames = max(1, round(s.motion_lag_s * rate_hz))
         self._history = np.zeros((self._lag_frames, n_links, n_taps), np.float32)  # past windowed means
@@ -161,7 +162,7 @@ class PresenceDetector:
     def update_magnitudes(self, mag: np.ndarray, usable_mask: np.ndarray | None = None) -> PresenceState:
         """The same, from `normalised_magnitudes(cir)` (computed once for several consumers)."""
         s = self.settings
-        if usable_mask is not None and not np.all(usable_mask):
+        if usable_mask is not None and np.count_nonzero(usable_mask) < len(usable_mask):
             mag = np.where(np.asarray(usable_mask)[:, None], mag, self.background.mean)  # a lost link: no evidence
         if self.learning:
             self._track_noise(mag)
@@ -173,18 +174,25 @@ class PresenceDetector:
         self.background_age_s += dt
         if self._n < s.window_frames:
             return PresenceState(self.present, self.score / s.enter_score, False)
-        m = (self._sum / s.window_frames).astype(np.float32)
+        m = np.divide(self._sum, s.window_frames, out=self._window_mean, casting="same_kind")
         score = float(self.background.score(m))
         self.score = score
         hslot = self._n % self._lag_frames
-        moving = True
-        if self._n >= s.window_frames + self._lag_frames:
-            d = m - self._history[hslot]
-            motion = median_of_links(np.einsum("lt,lt->l", d, d / self.background.var) / d.shape[-1])
-            moving = motion > s.motion_score
+        # the motion test only matters while someone is there (the static-room check), so it is
+        # computed after the entry/exit decision and only then; the window mean seen `lag` ago
+        # is still in `_history[hslot]` until it is overwritten below
+        compare_motion = self._n >= s.window_frames + self._lag_frames
+        changed = self._step(score, m, dt, self._history[hslot] if compare_motion else None)
         self._history[hslot] = m
-        changed = self._step(score, moving, m, dt)
         return PresenceState(self.present, score / s.enter_score, changed)
+
+    def _moving(self, m: np.ndarray, lagged: np.ndarray | None) -> bool:
+        """Has the room changed between the window `motion_lag_s` ago and this one?"""
+        if lagged is None:
+            return True
+        d = m - lagged
+        motion = median_of_links(np.einsum("lt,lt->l", d, d / self.background.var) / d.shape[-1])
+        return motion > self.settings.motion_score
 
     def _track_noise(self, mag: np.ndarray) -> None:
         """Until a background exists: the spread of a window's mean from the receiver noise."""
@@ -196,7 +204,7 @@ class PresenceDetector:
             self.background.var[:] = var
         self._previous = mag
 
-    def _step(self, score: float, moving: bool, m: np.ndarray, dt: float) -> bool:
+    def _step(self, score: float, m: np.ndarray, dt: float, lagged: np.ndarray | None) -> bool:
         s = self.settings
         self._above_s = self._above_s + dt if score > s.enter_score else 0.0
         self._below_s = self._below_s + dt if score < s.exit_score else 0.0
@@ -212,7 +220,7 @@ class PresenceDetector:
             np.maximum(bg.var, SD_FLOOR**2, out=bg.var)
             self._static_s = 0.0
         else:
-            if moving:
+            if self._moving(m, lagged):
                 self._static_s, self._static_sum, self._static_n = 0.0, 0.0, 0
             else:
                 self._static_s += dt

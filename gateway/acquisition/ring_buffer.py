@@ -29,7 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gateway.contract import DIAG_FIELDS, Epoch
+from gateway.contract import DIAG_DTYPE, DIAG_FIELDS, DiagRecords, Epoch
 from pcc.constants import WINDOW_TAPS as CIR_TAPS
 
 SEQ_MOD = 1 << 32
@@ -80,7 +80,8 @@ class RingBuffer:
         self.hold_frames = hold_frames
         self._cir = np.zeros((capacity, n_links, CIR_TAPS), dtype=np.complex64)
         self._mask = np.zeros((capacity, n_links), dtype=bool)
-        self._diag = {name: np.zeros((capacity, n_links), dtype=dt) for name, dt in DIAG_FIELDS.items()}
+        self._diag_records = np.zeros((capacity, n_links), dtype=DIAG_DTYPE)
+        self._diag = {name: self._diag_records[name] for name in DIAG_FIELDS}  # field views, to fill
         self._seq = np.full(capacity, -1, dtype=np.int64)
         self._t = np.zeros(capacity, dtype=np.float64)
         self._deadline = np.zeros(capacity, dtype=np.float64)
@@ -93,7 +94,7 @@ class RingBuffer:
         self._last_emitted: int | None = None
         # the hold state: last fresh window per link and its age
         self._held = np.zeros((n_links, CIR_TAPS), dtype=np.complex64)
-        self._held_diag = {name: np.zeros(n_links, dtype=dt) for name, dt in DIAG_FIELDS.items()}
+        self._held_diag = np.zeros(n_links, dtype=DIAG_DTYPE)
         self._age = np.full(n_links, AGE_NEVER, dtype=np.uint16)
         self.stats = RingStats()
         self.link_reports = np.zeros(n_links, dtype=np.int64)
@@ -276,15 +277,15 @@ class RingBuffer:
     def _emit(self, slot: int, now_monotonic: float | None = None) -> Epoch:
         mask = self._mask[slot].copy()
         cir = self._cir[slot].copy()
-        diag = {name: arr[slot].copy() for name, arr in self._diag.items()}
+        diag = self._diag_records[slot].copy()
         age = self._age
-        if self._count[slot] == self.n_links:
+        st_complete = int(self._count[slot] == self.n_links)
+        if st_complete:
             # every link fresh (nearly every superframe): the hold policy below reduces to this,
             # without its thirty-odd masked numpy operations
             age[:] = 0
             self._held[:] = cir
-            for name in diag:
-                self._held_diag[name][:] = diag[name]
+            self._held_diag[:] = diag
             holdable = stale = np.zeros_like(mask)
             degraded = False
         else:
@@ -293,14 +294,12 @@ class RingBuffer:
             stale = ~mask
             age[stale & (age < AGE_NEVER)] += 1
             self._held[mask] = cir[mask]
-            for name in diag:
-                self._held_diag[name][mask] = diag[name][mask]
+            self._held_diag[mask] = diag[mask]
             holdable = stale & (age <= self.hold_frames)
             cir[holdable] = self._held[holdable]
             dead = stale & ~holdable
             cir[dead] = 0
-            for name in diag:
-                diag[name][stale] = 0
+            diag[stale] = 0
             degraded = bool(dead.any())
         seq = int(self._seq[slot])
         self._last_emitted = seq
@@ -309,9 +308,10 @@ class RingBuffer:
         t_last = float(self._t_last[slot]) if self._count[slot] else t_emit
         st = self.stats
         st.emitted += 1
-        st.complete += int(mask.all())
+        st.complete += st_complete
         st.degraded += int(degraded)
-        self.link_missing += stale
+        if not st_complete:
+            self.link_missing += stale
         return Epoch(
             seq=seq,
             t=float(self._t[slot]),
@@ -320,7 +320,7 @@ class RingBuffer:
             age_frames=age.copy(),
             usable_mask=mask | holdable,
             degraded=degraded,
-            diag=diag,
+            diag=DiagRecords(diag),
             t_last_report_monotonic=t_last,
             t_emit_monotonic=t_emit,
         )

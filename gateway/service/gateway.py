@@ -17,7 +17,6 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import dataclasses
-import json
 import logging
 import threading
 import time
@@ -25,6 +24,7 @@ from collections import deque
 from collections.abc import Callable
 
 import numpy as np
+import orjson
 
 from gateway.contract import Epoch, EpochSource, EventCallback
 from gateway.service.bus import Bus
@@ -225,7 +225,7 @@ class Gateway:
         if not np.isfinite(chart).all():
             self.nonfinite_charts += 1
             return
-        n_fresh = int(np.count_nonzero(epoch.link_mask[model.mesh_index]))
+        n_fresh = model.n_fresh(epoch.link_mask)
         presence = self.room.update(epoch) if self.settings.presence_detection else ALWAYS_PRESENT
         # no empty room known yet: the statistic measures against nothing, so none is reported
         score = None if (not self.settings.presence_detection or self.room.detector.learning) else presence.score
@@ -353,8 +353,10 @@ class Gateway:
         )
 
 
-# built once: json.dumps with any non-default option builds a new encoder on every call
-_compact_json = json.JSONEncoder(separators=(",", ":")).encode
+def _compact_json(message: dict) -> str:
+    """The position message as compact JSON text: orjson, a tenth of the standard encoder's cost
+    on the hot path (numpy scalars included; a chart that is not finite never gets here)."""
+    return orjson.dumps(message, option=orjson.OPT_SERIALIZE_NUMPY).decode()
 
 
 def _round(value: float | None, digits: int = 3) -> float | None:

@@ -122,6 +122,11 @@ class LoadedModel:
         # looked up once per model, not per frame (the per-frame cost of a small network is mostly Python)
         self.frame_preprocessor = self.preprocessor.for_frames(self.mesh_links)
         self.mesh_index = self.preprocessor.link_indices(self.mesh_links)  # the model's links in the mesh's order
+        self._all_mesh_links = bool(np.array_equal(self.mesh_index, np.arange(len(self.mesh_links))))
+
+    def n_fresh(self, link_mask: np.ndarray) -> int:
+        """How many of the model's links are fresh in this epoch."""
+        return int(np.count_nonzero(link_mask if self._all_mesh_links else link_mask[self.mesh_index]))
 
     def tensor(self, cir: np.ndarray, link_mask: np.ndarray | None) -> np.ndarray:
         """The network input for one epoch: (1, L_model, taps) float32 (the trainer's preprocessing)."""

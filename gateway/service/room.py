@@ -62,12 +62,14 @@ class RoomMonitor:
     def update(self, epoch: Epoch) -> PresenceState:
         mag = normalised_magnitudes(epoch.cir)
         self._track_room(mag)
-        with self._lock:
-            capturing = self._capture_frames is not None
-            if capturing:  # the operator keeps the room empty meanwhile
-                self._capture_frames.append(mag)
-                if len(self._capture_frames) >= self._capture_needed:
-                    self._finish_capture()
+        capturing = self._capture_frames is not None  # read without the lock: set by one call, rarely
+        if capturing:
+            with self._lock:
+                capturing = self._capture_frames is not None
+                if capturing:  # the operator keeps the room empty meanwhile
+                    self._capture_frames.append(mag)
+                    if len(self._capture_frames) >= self._capture_needed:
+                        self._finish_capture()
         if capturing:
             state = PresenceState(False, 0.0, False)
         else:
