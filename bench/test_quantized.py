@@ -22,7 +22,9 @@ For each of the four it prints
 * for `lite`, MAE and CE90 of both on P1 and P2 (`pcc evaluate`); asserted: int8 at most 0.02 m
   worse in MAE.
 Environment: PCC_BENCH_QUANT_S (live seconds per model, default 15), PCC_BENCH_QUANT_MINUTES
-(length of the P1 and P2 recordings, default 2), PCC_INFERENCE_THREADS (default 1).
+(length of the P1 and P2 recordings, default 2), PCC_INFERENCE_THREADS (default 1),
+PCC_BENCH_GATEWAY_CPU (a CPU number: the live gateway gets that core to itself, every thread of
+it, and the emulator and the clients the others; unset, they share whatever the bench has).
 """
 
 from __future__ import annotations
@@ -53,6 +55,8 @@ LIVE_S = float(os.environ.get("PCC_BENCH_QUANT_S", "15"))
 TEST_MINUTES = float(os.environ.get("PCC_BENCH_QUANT_MINUTES", "2"))
 WS_CLIENTS = int(os.environ.get("PCC_BENCH_WS_CLIENTS", "100"))
 THREADS = int(os.environ.get("PCC_INFERENCE_THREADS", "1"))
+# the CPU the live gateway gets to itself (the emulator and the WebSocket clients take the rest)
+GATEWAY_CPU = int(os.environ["PCC_BENCH_GATEWAY_CPU"]) if os.environ.get("PCC_BENCH_GATEWAY_CPU") else None
 MAX_MAE_LOSS_M = 0.02
 
 
@@ -112,11 +116,23 @@ def replay_figures(model: Path, recording: Path) -> dict:
             "replay_cpu_ms": out["cpu_ms_per_frame"], "replay_model_ms_p50": out["model_ms_p50"]}
 
 
+def _pin(pid: int, cpus: set[int]) -> None:
+    """Every thread of process `pid` onto `cpus` (`taskset -a -p`)."""
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        os.sched_setaffinity(int(task.name), cpus)
+
+
 def live_figures(model: Path, data_dir: Path) -> dict:
     emu, urls = start_emulator()
     gw = None
+    own_cpus = os.sched_getaffinity(0)
     try:
         gw, base = start_gateway(urls, model, data_dir, extra=["--smoothing"])
+        if GATEWAY_CPU is not None:  # the gateway alone on its core; emulator and clients on the others
+            others = (own_cpus - {GATEWAY_CPU}) or own_cpus
+            _pin(gw.proc.pid, {GATEWAY_CPU})
+            _pin(emu.proc.pid, others)
+            os.sched_setaffinity(0, others)
         wait_for_position(base, 60)
         clients = asyncio.run(fan_out(base, n_ws=WS_CLIENTS, n_sse=0, seconds=LIVE_S, warmup_s=3.0, stalled=0))
         h = httpx.get(base + "/health").json()
@@ -130,6 +146,7 @@ def live_figures(model: Path, data_dir: Path) -> dict:
             "live_skipped": inference["skipped"],
         }
     finally:
+        os.sched_setaffinity(0, own_cpus)
         if gw is not None:
             gw.stop()
         emu.stop()
