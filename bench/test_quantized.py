@@ -23,13 +23,15 @@ For each of the four it prints
   worse in MAE.
 Environment: PCC_BENCH_QUANT_S (live seconds per model, default 15), PCC_BENCH_QUANT_MINUTES
 (length of the P1 and P2 recordings, default 2), PCC_INFERENCE_THREADS (default 1),
-PCC_BENCH_GATEWAY_CPU (a CPU number: the live gateway gets that core to itself, every thread of
-it, and the emulator and the clients the others; unset, they share whatever the bench has).
+PCC_BENCH_GATEWAY_CPU (a CPU number: the bare call and `pcc replay` run on that core, and so does
+the live gateway, every thread of it, with the emulator and the clients on the others; unset,
+everything shares whatever cores the bench has).
 """
 
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import json
 import os
 import subprocess
@@ -122,6 +124,18 @@ def _pin(pid: int, cpus: set[int]) -> None:
         os.sched_setaffinity(int(task.name), cpus)
 
 
+@contextlib.contextmanager
+def on_gateway_cpu():
+    """The bare call and `pcc replay` (which inherits it) on the gateway's core, when one is named."""
+    own_cpus = os.sched_getaffinity(0)
+    if GATEWAY_CPU is not None:
+        os.sched_setaffinity(0, {GATEWAY_CPU})
+    try:
+        yield
+    finally:
+        os.sched_setaffinity(0, own_cpus)
+
+
 def live_figures(model: Path, data_dir: Path) -> dict:
     emu, urls = start_emulator()
     gw = None
@@ -191,7 +205,8 @@ def test_fp32_against_int8(bench_set, tmp_path):
     tests = {p: data[p] for p in ("P1", "P2")}
     rows: dict[str, dict] = {}
     for name, model in models.items():
-        rows[name] = bare_fps(model, data["replay"]) | replay_figures(model, data["replay"])
+        with on_gateway_cpu():
+            rows[name] = bare_fps(model, data["replay"]) | replay_figures(model, data["replay"])
         rows[name]["replay_over_bare"] = round(rows[name]["replay_fps"] / rows[name]["bare_fps"], 3)
         # the same ratio in CPU time per frame: what the throughputs would be on one core of its own
         rows[name]["replay_over_bare_cpu"] = round(rows[name]["bare_cpu_ms"] / rows[name]["replay_cpu_ms"], 3)
