@@ -56,13 +56,28 @@ model: $(VENV)/.stamp-dev
 
 # The paper's experiments and ours (README: "Experiments"): each one resumes from its cache in
 # EXPERIMENTS_OUT; a failing one (environment without simulator sessions) does not stop the others.
-EXPERIMENTS := windows ablation references pdr environment smoothing
+# ablation and pdr train only models of their own once windows has made the shared recordings and
+# the standard models, so they then run side by side (one core each, logs in EXPERIMENTS_OUT).
+EXPERIMENTS_FIRST := windows references smoothing environment
+EXPERIMENTS_SIDE_BY_SIDE := ablation pdr
 EXPERIMENTS_OUT ?= build/experiments
 EXPERIMENTS_FLAGS ?= --quick
+EXPERIMENT = OMP_NUM_THREADS=1 nice $(BIN)/pcc experiment
 experiments: $(VENV)/.stamp-dev
-	@failed=""; for name in $(EXPERIMENTS); do \
-		OMP_NUM_THREADS=1 nice $(BIN)/pcc experiment $$name --out $(EXPERIMENTS_OUT) $(EXPERIMENTS_FLAGS) || failed="$$failed $$name"; \
-	done; if [ -n "$$failed" ]; then echo "experiments that did not finish:$$failed" >&2; exit 1; fi
+	@mkdir -p $(EXPERIMENTS_OUT); failed=""; \
+	for name in $(EXPERIMENTS_FIRST); do \
+		$(EXPERIMENT) $$name --out $(EXPERIMENTS_OUT) $(EXPERIMENTS_FLAGS) || failed="$$failed $$name"; \
+	done; \
+	case "$$failed" in \
+	*windows*) for name in $(EXPERIMENTS_SIDE_BY_SIDE); do \
+		$(EXPERIMENT) $$name --out $(EXPERIMENTS_OUT) $(EXPERIMENTS_FLAGS) || failed="$$failed $$name"; done ;; \
+	*) jobs=""; for name in $(EXPERIMENTS_SIDE_BY_SIDE); do \
+		echo "experiment $$name: running, log in $(EXPERIMENTS_OUT)/$$name.log"; \
+		$(EXPERIMENT) $$name --out $(EXPERIMENTS_OUT) $(EXPERIMENTS_FLAGS) > $(EXPERIMENTS_OUT)/$$name.log 2>&1 & \
+		jobs="$$jobs $$!:$$name"; done; \
+		for job in $$jobs; do wait $${job%%:*} || failed="$$failed $${job#*:}"; tail -n 1 $(EXPERIMENTS_OUT)/$${job#*:}.log; done ;; \
+	esac; \
+	if [ -n "$$failed" ]; then echo "experiments that did not finish:$$failed" >&2; exit 1; fi
 
 clean:
 	rm -rf $(VENV) .pytest_cache .ruff_cache .hypothesis

@@ -97,12 +97,6 @@ def _shipped(person: str, seed: int, key: str) -> Callable[[Path], float]:
     return lambda work: float(_evaluate(work, person, seed)[key])
 
 
-def _replay_fps(work: Path) -> float:
-    out = _run([*PCC, "replay", str(_recording(work, "P1", 1, 5.0)), "--model", str(ROOT / "models" / "pretrained"),
-                "--speed", "max"], work)
-    return float(json.loads(out.strip().splitlines()[-1])["fps"])
-
-
 FIGURES = [
     Figure("simulator peak", r"\| peak \(accumulator units\) \| [^|]* \| (\d+) \(",
            _calibration("peak (accumulator units)"), rel_tol=0.02),

@@ -35,6 +35,7 @@ RECIPES = {  # name -> (pcc train options, training sessions)
     "magnitude + augment": (["--augment", AUG], (0,)),
     "link_energy, 2 sessions": (["--normalise", "link_energy"], (0, 1)),
     "link_energy + augment, 2 sessions": (["--normalise", "link_energy", "--augment", AUG], (0, 1)),
+    "magnitude, 4 sessions": ([], (0, 1, 3, 4)),  # days the selection (2) and the tests (5, 6) never use
 }
 TEST_SESSIONS = (5, 6)
 SELECTION_SESSION = 2
@@ -73,14 +74,18 @@ def main() -> int:
     half = [simulate_change(rec / f"P0-s0-{m / 2:g}min.h5", None, "P0", m / 2, 0),
             simulate_change(rec / f"P0-s1-{m / 2:g}min.h5", None, "P0", m / 2, 10, session=1)]
     two = concat_recordings(half, rec / f"P0-s0s1-{m:g}min.h5")
+    by_sessions = {(0,): p0, (0, 1): two}
     selection = simulate_change(rec / f"P0-s{SELECTION_SESSION}-sel.h5", None, "P0", args.test_minutes, 20, session=SELECTION_SESSION)
 
     chosen = [r.strip() for r in args.recipes.split(";") if r.strip()]
     models = {}
     for name in chosen:
         options, sessions = RECIPES[name]
-        models[name] = train(work, name, options, two if len(sessions) > 1 else p0, args.epochs, args.threads,
-                              args.batch_size)
+        if sessions not in by_sessions:  # the same minutes of P0, split evenly over the days
+            parts = [simulate_change(rec / f"P0-s{s}-{m / len(sessions):g}min.h5", None, "P0", m / len(sessions),
+                                     10 * s, session=s) for s in sessions]
+            by_sessions[sessions] = concat_recordings(parts, rec / f"P0-{'s'.join(['', *map(str, sessions)])}-{m:g}min.h5")
+        models[name] = train(work, name, options, by_sessions[sessions], args.epochs, args.threads, args.batch_size)
 
     # the selection scores, label-free, written before any test recording is read
     sel = {name: {"val_pdr_loss": s.get("best_val_loss"), "ref_rmse_m": s.get("transform_rmse_m"),
