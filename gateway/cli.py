@@ -82,8 +82,8 @@ def run_gateway(settings, config_path: Path | None = None, node_urls: str | None
 
             return Acquisition(mesh_config, on_epoch=on_epoch, on_event=on_event)
 
-        # The reader threads and the event loop hold the GIL in turns; with Python's 5 ms default
-        # a woken inference thread can wait several intervals for it (the p99 latency).
+        # The writer threads, the inference thread (a slow model) and the event loop hold the GIL
+        # in turns; with Python's 5 ms default a woken thread can wait several intervals for it.
         sys.setswitchinterval(settings.gil_switch_interval_s)
 
         async def main() -> None:

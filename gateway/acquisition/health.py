@@ -1,7 +1,7 @@
 """Counters of the acquisition, folded into the typed `gateway.contract.AcquisitionHealth`.
 
 Counters are plain integers bumped on the hot path (no locks: they are only written from the event
-loop; the reader threads hand their byte counts over with the messages). `Acquisition.health()`
+loop, where the ports are read). `Acquisition.health()`
 folds them into an `AcquisitionHealth` (the contract's pydantic model), which the service embeds
 in `GET /health` and the WebSocket health message as it is.
 """

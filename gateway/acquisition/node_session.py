@@ -372,7 +372,7 @@ class NodeSession:
         finally:
             self._pending.pop(seq, None)
 
-    # -- incoming (on the loop, from the reader thread) ----------------------------------------
+    # -- incoming (on the loop, as the port is read) ---------------------------------------------
     def _on_messages(self, messages: list, t_read: float) -> None:
         c = self.counters
         c.frames += len(messages)
