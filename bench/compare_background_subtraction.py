@@ -24,7 +24,6 @@ from __future__ import annotations
 import argparse
 import json
 import shutil
-import subprocess
 import sys
 from pathlib import Path
 
@@ -33,6 +32,7 @@ import numpy as np
 
 from models.evaluate import evaluate
 from models.preprocessing import link_unit_energy
+from tests.support.procs import run_pcc
 
 SESSIONS = (0, 1, 2, 3, 4)
 PEOPLE = (("P1", 1), ("P2", 2))
@@ -40,7 +40,9 @@ TEST_MINUTES = 3
 
 
 def _pcc(*args: str) -> None:
-    subprocess.run([sys.executable, "-m", "pcc.cli", *args], check=True)
+    r = run_pcc(*args, timeout=3600)
+    if r.returncode != 0:
+        sys.exit(f"pcc {' '.join(args)} failed:\n{r.stderr[-2000:]}")
 
 
 def simulate(out: Path, person: str, minutes: float, seed: int, session: int) -> Path:

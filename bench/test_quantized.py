@@ -125,45 +125,53 @@ def _pin(pid: int, cpus: set[int]) -> None:
 
 
 @contextlib.contextmanager
-def on_gateway_cpu():
-    """The bare call and `pcc replay` (which inherits it) on the gateway's core, when one is named."""
+def affinity(cpus: set[int] | None):
+    """This process (and what it starts meanwhile) on `cpus`; None: left as it is."""
     own_cpus = os.sched_getaffinity(0)
-    if GATEWAY_CPU is not None:
-        os.sched_setaffinity(0, {GATEWAY_CPU})
+    if cpus:
+        os.sched_setaffinity(0, cpus)
     try:
         yield
     finally:
         os.sched_setaffinity(0, own_cpus)
 
 
+def on_gateway_cpu():
+    """The bare call and `pcc replay` (which inherits it) on the gateway's core, when one is named."""
+    return affinity(None if GATEWAY_CPU is None else {GATEWAY_CPU})
+
+
 def live_figures(model: Path, data_dir: Path) -> dict:
     emu, urls = start_emulator()
     gw = None
-    own_cpus = os.sched_getaffinity(0)
     try:
         gw, base = start_gateway(urls, model, data_dir, extra=["--smoothing"])
+        others = None
         if GATEWAY_CPU is not None:  # the gateway alone on its core; emulator and clients on the others
-            others = (own_cpus - {GATEWAY_CPU}) or own_cpus
+            others = (os.sched_getaffinity(0) - {GATEWAY_CPU}) or os.sched_getaffinity(0)
             _pin(gw.proc.pid, {GATEWAY_CPU})
             _pin(emu.proc.pid, others)
-            os.sched_setaffinity(0, others)
-        wait_for_position(base, 60)
-        clients = asyncio.run(fan_out(base, n_ws=WS_CLIENTS, n_sse=0, seconds=LIVE_S, warmup_s=3.0, stalled=0))
-        h = httpx.get(base + "/health").json()
-        inference, log = h["inference"], h["position_log"]
-        assert log["enabled"] and log["written"] > 0 and log["errors"] == 0, log
-        return {
-            "live_ms_p50": inference.get("position_ms_p50", inference["latency_ms_p50"]),
-            "live_ms_p99": inference.get("position_ms_p99", inference["latency_ms_p99"]),
-            "live_clients_ms_p50": clients.get("latency_ms_p50"), "live_clients_ms_p99": clients.get("latency_ms_p99"),
-            "live_rate_hz": clients.get("gateway_rate_hz"), "live_ws_rate_hz_min": clients.get("ws_rate_hz_min"),
-            "live_skipped": inference["skipped"],
-        }
+        with affinity(others):
+            return _live_figures(base)
     finally:
-        os.sched_setaffinity(0, own_cpus)
         if gw is not None:
             gw.stop()
         emu.stop()
+
+
+def _live_figures(base: str) -> dict:
+    wait_for_position(base, 60)
+    clients = asyncio.run(fan_out(base, n_ws=WS_CLIENTS, n_sse=0, seconds=LIVE_S, warmup_s=3.0, stalled=0))
+    h = httpx.get(base + "/health").json()
+    inference, log = h["inference"], h["position_log"]
+    assert log["enabled"] and log["written"] > 0 and log["errors"] == 0, log
+    return {
+        "live_ms_p50": inference.get("position_ms_p50", inference["latency_ms_p50"]),
+        "live_ms_p99": inference.get("position_ms_p99", inference["latency_ms_p99"]),
+        "live_clients_ms_p50": clients.get("latency_ms_p50"), "live_clients_ms_p99": clients.get("latency_ms_p99"),
+        "live_rate_hz": clients.get("gateway_rate_hz"), "live_ws_rate_hz_min": clients.get("ws_rate_hz_min"),
+        "live_skipped": inference["skipped"],
+    }
 
 
 def accuracy(model: Path, recordings: dict[str, Path]) -> dict:

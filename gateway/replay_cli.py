@@ -98,32 +98,34 @@ async def replay_recording(path: Path, model_dir: Path | None, speed: float | No
         t_recv: list[float] = []
 
         def paced(epochs):
-            """The recording's epochs, each stamped as if its last report had just arrived."""
+            """(seconds to wait, epoch) for each of the recording's epochs: its place at `--speed`
+            (0 at max speed), and the progress line."""
             t0_wall = time.monotonic()
             t0_rec = None
             for n, epoch in enumerate(epochs):
                 if limit_frames is not None and n >= limit_frames:
                     return
-                if speed is not None:
-                    t0_rec = epoch.t if t0_rec is None else t0_rec
-                    yield t0_wall + (epoch.t - t0_rec) / speed - time.monotonic()
+                if not quiet and n and n % 400 == 0:
+                    print(f"\rreplayed {n} frames", end="", file=sys.stderr, flush=True)
+                if speed is None:
+                    yield 0.0, epoch
                 else:
-                    yield 0.0
-                now = time.monotonic()
-                yield dataclasses.replace(epoch, t_last_report_monotonic=now, t_emit_monotonic=now)
-                if not quiet and (n + 1) % 400 == 0:
-                    print(f"\rreplayed {n + 1} frames", end="", file=sys.stderr, flush=True)
+                    t0_rec = epoch.t if t0_rec is None else t0_rec
+                    yield t0_wall + (epoch.t - t0_rec) / speed - time.monotonic(), epoch
+
+        def arrived(epoch):
+            """The epoch stamped as if its last report had just arrived."""
+            now = time.monotonic()
+            return dataclasses.replace(epoch, t_last_report_monotonic=now, t_emit_monotonic=now)
 
         def feed() -> int:
             """A slow model (the inference thread): fed from a thread, as a serial link would."""
             n = 0
-            for item in paced(recording_epochs(path)):
-                if isinstance(item, float):
-                    if item > 0:
-                        time.sleep(item)
-                    continue
+            for delay_s, epoch in paced(recording_epochs(path)):
+                if delay_s > 0:
+                    time.sleep(delay_s)
                 # paced replay behaves as live (newest wins); max speed waits for the worker instead
-                gateway.worker.submit(item, block=speed is None, timeout_s=30)
+                gateway.worker.submit(arrived(epoch), block=speed is None, timeout_s=30)
                 n += 1
             gateway.worker.drain(30)
             return n
@@ -133,11 +135,9 @@ async def replay_recording(path: Path, model_dir: Path | None, speed: float | No
             (`InferenceWorker` inline): no thread between the ring buffer and the bus. Each frame
             yields to the loop once, as the arrival of the next serial report would."""
             n = 0
-            for item in paced(recording_epochs(path)):
-                if isinstance(item, float):
-                    await asyncio.sleep(max(0.0, item))
-                    continue
-                gateway.on_epoch(item)
+            for delay_s, epoch in paced(recording_epochs(path)):
+                await asyncio.sleep(max(0.0, delay_s))
+                gateway.on_epoch(arrived(epoch))
                 n += 1
             return n
 

@@ -43,7 +43,7 @@ from firmware_protocol.registry import summary
 log = logging.getLogger(__name__)
 
 READ_CHUNK_BYTES = 65536
-_POLL_S = 0.1  # how often a waiting reader re-checks that it should still run
+_POLL_S = 0.1  # how often the waiting writer re-checks that it should still run
 
 
 class LinkError(Exception):
