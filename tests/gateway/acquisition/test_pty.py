@@ -21,6 +21,12 @@ def test_acquisition_over_ptys():
         async def run():
             acq = Acquisition(load_mesh_config(node_urls=",".join(paths)), on_epoch=epochs.append)
             await acq.start()
+            # the 2 s of 40 Hz start once every node runs: on a loaded CI machine the six handshakes
+            # alone can take a few hundred milliseconds
+            for _ in range(100):
+                if all(n.state == "running" for n in acq.health().nodes):
+                    break
+                await asyncio.sleep(0.05)
             await asyncio.sleep(2.0)
             h = acq.health()
             await acq.stop()
