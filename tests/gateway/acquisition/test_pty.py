@@ -54,7 +54,16 @@ def test_node_reset_on_a_pty_is_reconfigured():
         async def run():
             acq = Acquisition(load_mesh_config(node_urls=",".join(paths)), on_epoch=epochs.append)
             await acq.start()
-            await asyncio.sleep(2.8)  # the node resets at 1.5 s and would again at ~3.3 s
+            # the node resets at 1.5 s and would again at ~3.3 s; in between it must come back.
+            # Wait for that (five superframes with its link), up to 3.0 s: on a loaded CI machine
+            # the reconfiguration can take most of the second
+            t0 = asyncio.get_running_loop().time()
+            await asyncio.sleep(2.0)
+            link = load_mesh_config().links.index("3-5")
+            while asyncio.get_running_loop().time() - t0 < 3.0:
+                if len(epochs) >= 5 and all(e.link_mask[link] for e in epochs[-5:]):
+                    break
+                await asyncio.sleep(0.025)
             h = acq.health()
             await acq.stop()
             return h
