@@ -357,15 +357,16 @@ class MqttPublisher:
         will = aiomqtt.Will(self.topics.status, "offline", qos=QOS_STATE, retain=True)
         return aiomqtt.Client(s.host, s.port, identifier=s.effective_client_id(), username=user, password=password,
                               will=will, keepalive=s.keepalive_s, tls_context=tls_context,
-                              tls_insecure=s.tls_insecure if s.use_tls else None, timeout=10.0)
+                              tls_insecure=s.tls_insecure if s.use_tls else None, timeout=s.timeout_s)
 
     async def _run(self) -> None:
         import aiomqtt
 
         backoff_s = self.settings.reconnect_min_s
         while not self._stop.is_set():
+            client = self._client()
             try:
-                async with self._client() as client:
+                async with client:
                     self.stats.connected = True
                     self.outbox.connected = True
                     self.stats.connects += 1
@@ -377,6 +378,7 @@ class MqttPublisher:
                 self.stats.connection_errors += 1
                 self.stats.last_error = str(exc)
                 log.warning("mqtt: %s; retrying in %.1f s", exc, backoff_s)
+                _drop_half_open(client)
             finally:
                 self.stats.connected = False
                 self.outbox.connected = False
@@ -444,3 +446,16 @@ class MqttPublisher:
             if payload.strip() == "online":
                 self._discovery_requested = True
                 self._wake.set()
+
+
+def _drop_half_open(client) -> None:
+    """Close the socket of a connection attempt that timed out before the broker's CONNACK.
+
+    aiomqtt gives up on such an attempt but leaves paho's socket open and registered on the loop,
+    with its keepalive task running: one descriptor leaked per failed attempt, and if that CONNECT
+    is answered late, the broker sees two sessions under our client id and drops the newer one
+    (the connection we are using). paho's own `disconnect()` sends DISCONNECT and closes it.
+    """
+    paho = getattr(client, "_client", None)  # aiomqtt keeps the paho client here (2.x)
+    if paho is not None and paho.socket() is not None:
+        paho.disconnect()

@@ -51,6 +51,8 @@ class MqttSettings(BaseSettings):
     keepalive_s: int = Field(30, ge=5, le=3600)
     reconnect_min_s: float = Field(0.5, gt=0, le=60)
     reconnect_max_s: float = Field(30.0, gt=0, le=3600)
+    timeout_s: float = Field(10.0, gt=0, le=600, description="how long to wait for the broker to answer a "
+                             "connect or acknowledge a message before the connection counts as lost")
     queue_size: int = Field(256, ge=8, le=100_000, description="bus messages queued for the publisher")
     buffer_size: int = Field(1000, ge=1, le=1_000_000, description="events kept while the broker is away")
 

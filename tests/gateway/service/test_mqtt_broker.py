@@ -22,6 +22,9 @@ pytestmark = pytest.mark.asyncio
 GW = "gw1"
 BASE = f"pcc/{GW}"
 DISCOVERY = f"homeassistant/device/{GW}/config"
+# a first connect attempt that the broker does not answer in time (10 s, `timeout_s`) is retried:
+# leave room for the retry on a loaded machine
+CONNECT_WITHIN_S = 25.0
 
 
 def _settings(broker, **kw) -> MqttSettings:
@@ -48,6 +51,16 @@ async def _feed(bus: Bus, seconds: float, *, seq0: int = 0, zones=(), x: float |
     return periods
 
 
+async def _seen(rec: Recorder, topic: str, predicate=lambda m: True, timeout_s: float = 10.0):
+    """`Recorder.wait_for` off the event loop: the publisher under test runs on this loop and must
+    keep sending while the test waits for what it sent."""
+    return await asyncio.to_thread(rec.wait_for, topic, predicate, timeout_s)
+
+
+async def _retained(port: int, topic: str, **kw) -> str | None:
+    return await asyncio.to_thread(retained, port, topic, **kw)
+
+
 async def _until(predicate, timeout_s: float = 10.0) -> None:
     deadline = time.monotonic() + timeout_s
     while not predicate():
@@ -62,12 +75,12 @@ async def test_discovery_rate_occupancy_events_and_clean_stop(mosquitto):
     pub.set_zones([ZoneRef(1, "desk"), ZoneRef(2, "sofa")])
     await pub.start()
     try:
-        await _until(lambda: pub.stats.connected)
-        online = rec.wait_for(f"{BASE}/status")
+        await _until(lambda: pub.stats.connected, CONNECT_WITHIN_S)
+        online = await _seen(rec, f"{BASE}/status")
         assert online.payload == "online"
-        assert retained(mosquitto.port, f"{BASE}/status") == "online"
+        assert await _retained(mosquitto.port, f"{BASE}/status") == "online"
 
-        doc = json.loads(rec.wait_for(DISCOVERY).payload)
+        doc = json.loads((await _seen(rec, DISCOVERY)).payload)
         comps = doc["components"]
         assert {k: v["platform"] for k, v in comps.items()} == {
             "occupancy": "binary_sensor", "x": "sensor", "y": "sensor", "quality": "sensor",
@@ -77,7 +90,7 @@ async def test_discovery_rate_occupancy_events_and_clean_stop(mosquitto):
         assert comps["zone_event"]["event_types"] == ["enter", "exit"]
         assert doc["availability"][0]["topic"] == f"{BASE}/status"
         assert len({c["unique_id"] for c in comps.values()}) == len(comps)
-        assert json.loads(retained(mosquitto.port, DISCOVERY))["device"]["identifiers"] == [f"pcc_{GW}"]
+        assert json.loads(await _retained(mosquitto.port, DISCOVERY))["device"]["identifiers"] == [f"pcc_{GW}"]
 
         # 4 s of positions at 40 Hz: 2 Hz on MQTT, room occupancy ON (retained)
         n0 = len(rec.on(f"{BASE}/position"))
@@ -88,20 +101,20 @@ async def test_discovery_rate_occupancy_events_and_clean_stop(mosquitto):
         rate = len(sent) / (time.monotonic() - t0 - 0.3)
         assert 1.7 <= rate <= 2.3, rate
         assert json.loads(sent[-1].payload)["x"] == 1.0
-        assert retained(mosquitto.port, f"{BASE}/occupancy") == "ON"
-        assert retained(mosquitto.port, f"{BASE}/zone/1/occupancy") == "OFF"
+        assert await _retained(mosquitto.port, f"{BASE}/occupancy") == "ON"
+        assert await _retained(mosquitto.port, f"{BASE}/zone/1/occupancy") == "OFF"
 
         # a zone event: on the event topic, and the zone's occupancy turns ON (retained)
         bus.publish("zone", {"type": "zone", "zone": 1, "name": "desk", "event": "enter", "t": time.time()})
         await _feed(bus, 0.2, zones=[1])
-        event = json.loads(rec.wait_for(f"{BASE}/event").payload)
+        event = json.loads((await _seen(rec, f"{BASE}/event")).payload)
         assert (event["zone"], event["name"], event["event"]) == (1, "desk", "enter")
-        rec.wait_for(f"{BASE}/zone/1/occupancy", lambda m: m.payload == "ON")
-        assert retained(mosquitto.port, f"{BASE}/zone/1/occupancy") == "ON"
+        await _seen(rec, f"{BASE}/zone/1/occupancy", lambda m: m.payload == "ON")
+        assert await _retained(mosquitto.port, f"{BASE}/zone/1/occupancy") == "ON"
 
         # nobody there: room occupancy OFF
         await _feed(bus, 0.2, x=None)
-        rec.wait_for(f"{BASE}/occupancy", lambda m: m.payload == "OFF")
+        await _seen(rec, f"{BASE}/occupancy", lambda m: m.payload == "OFF")
 
         # Home Assistant restarts and says so: discovery again
         n_disc = len(rec.on(DISCOVERY))
@@ -113,12 +126,12 @@ async def test_discovery_rate_occupancy_events_and_clean_stop(mosquitto):
         await _until(lambda: len(rec.on(DISCOVERY)) > n_disc + 1, 5)
         comps = json.loads(rec.on(DISCOVERY)[-1].payload)["components"]
         assert comps["zone_2"] == {"platform": "binary_sensor"} and "unique_id" in comps["zone_1"]
-        assert retained(mosquitto.port, f"{BASE}/zone/2/occupancy", timeout_s=1.0) is None
+        assert await _retained(mosquitto.port, f"{BASE}/zone/2/occupancy", timeout_s=1.0) is None
         assert pub.dropped_total == 0
     finally:
         await pub.stop()
-    rec.wait_for(f"{BASE}/status", lambda m: m.payload == "offline")
-    assert retained(mosquitto.port, f"{BASE}/status") == "offline"
+    await _seen(rec, f"{BASE}/status", lambda m: m.payload == "offline")
+    assert await _retained(mosquitto.port, f"{BASE}/status") == "offline"
     rec.close()
 
 
@@ -128,7 +141,7 @@ async def test_full_rate_on_request(mosquitto):
     pub = MqttPublisher(_settings(mosquitto, position_rate_hz=40, discovery=False), bus)
     await pub.start()
     try:
-        await _until(lambda: pub.stats.connected)
+        await _until(lambda: pub.stats.connected, CONNECT_WITHIN_S)
         await _feed(bus, 3.0)
         await asyncio.sleep(0.3)
         seqs = [json.loads(m.payload)["seq"] for m in rec.on(f"{BASE}/position")]
@@ -144,7 +157,7 @@ async def test_broker_outage_the_feed_keeps_its_pace_and_the_publisher_catches_u
     pub.set_zones([ZoneRef(1, "desk")])
     await pub.start()
     try:
-        await _until(lambda: pub.stats.connected)
+        await _until(lambda: pub.stats.connected, CONNECT_WITHIN_S)
         await _feed(bus, 0.5)
         mosquitto.stop()
         await _until(lambda: not pub.stats.connected, 5)
@@ -156,18 +169,51 @@ async def test_broker_outage_the_feed_keeps_its_pace_and_the_publisher_catches_u
         dropped = pub.snapshot()["dropped"]["disconnected"]
         assert dropped >= 4, "positions due while the broker was away are counted as dropped"
         mosquitto.start()
-        rec = Recorder(mosquitto.port)
-        await _until(lambda: pub.stats.connected, 10)
+        rec = await asyncio.to_thread(Recorder, mosquitto.port)
+        await _until(lambda: pub.stats.connected, CONNECT_WITHIN_S)
         assert pub.stats.connects == 2 and pub.stats.connection_errors >= 1
         await _feed(bus, 1.5, zones=[1])
-        event = json.loads(rec.wait_for(f"{BASE}/event").payload)
+        event = json.loads((await _seen(rec, f"{BASE}/event")).payload)
         assert (event["zone"], event["event"]) == (1, "enter")
-        rec.wait_for(f"{BASE}/position")
+        await _seen(rec, f"{BASE}/position")
         # the broker kept nothing (no persistence): the publisher re-sent every retained state
-        assert retained(mosquitto.port, f"{BASE}/status") == "online"
-        assert retained(mosquitto.port, f"{BASE}/zone/1/occupancy") == "ON"
-        assert retained(mosquitto.port, f"{BASE}/occupancy") == "ON"
-        assert retained(mosquitto.port, DISCOVERY) is not None
+        assert await _retained(mosquitto.port, f"{BASE}/status") == "online"
+        assert await _retained(mosquitto.port, f"{BASE}/zone/1/occupancy") == "ON"
+        assert await _retained(mosquitto.port, f"{BASE}/occupancy") == "ON"
+        assert await _retained(mosquitto.port, DISCOVERY) is not None
         rec.close()
     finally:
         await pub.stop()
+
+
+async def test_an_unanswered_connect_is_closed_not_left_open():
+    """A broker that accepts the connection but never answers: each attempt times out and its socket
+    is closed (aiomqtt alone would leave it open, and a late answer would log us in twice)."""
+    open_now, accepted = set(), []
+
+    async def silent(reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
+        open_now.add(writer)
+        accepted.append(writer)
+        try:
+            while await reader.read(1024):
+                pass  # CONNECT, then DISCONNECT; never a CONNACK
+        finally:
+            open_now.discard(writer)
+            writer.close()
+
+    server = await asyncio.start_server(silent, "127.0.0.1", 0)
+    port = server.sockets[0].getsockname()[1]
+    settings = MqttSettings(url=f"mqtt://127.0.0.1:{port}", gateway_id=GW, reconnect_min_s=0.05,
+                            reconnect_max_s=0.05, timeout_s=0.2)
+    pub = MqttPublisher(settings, Bus())
+    await pub.start()
+    try:
+        await _until(lambda: pub.stats.connection_errors >= 4)
+        await asyncio.sleep(0.1)
+        assert len(accepted) >= 4 and not pub.stats.connected
+        assert len(open_now) <= 1, f"{len(open_now)} of {len(accepted)} attempts still open"
+        assert "timed out" in pub.stats.last_error
+    finally:
+        await pub.stop()
+        server.close()
+        await server.wait_closed()
