@@ -28,6 +28,8 @@ from models.evaluate import evaluate  # noqa: E402
 from models.robustness import concat_recordings, pdr_validation_loss, simulate_change  # noqa: E402
 
 AUG = "gain,shift,noise"
+MANY_DAYS = tuple(s for s in range(19) if s not in (2, 5, 6))  # 16 days, none of the selection's or the tests'
+
 RECIPES = {  # name -> (pcc train options, training sessions)
     "magnitude (old)": ([], (0,)),
     "link_energy": (["--normalise", "link_energy"], (0,)),
@@ -36,6 +38,8 @@ RECIPES = {  # name -> (pcc train options, training sessions)
     "link_energy, 2 sessions": (["--normalise", "link_energy"], (0, 1)),
     "link_energy + augment, 2 sessions": (["--normalise", "link_energy", "--augment", AUG], (0, 1)),
     "magnitude, 4 sessions": ([], (0, 1, 3, 4)),  # days the selection (2) and the tests (5, 6) never use
+    "magnitude, 16 sessions": ([], MANY_DAYS),
+    "link_energy, 16 sessions": (["--normalise", "link_energy"], MANY_DAYS),
 }
 TEST_SESSIONS = (5, 6)
 SELECTION_SESSION = 2
