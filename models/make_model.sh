@@ -7,7 +7,7 @@
 # Steps: simulate office recordings (P0 for training, P1 and P2 for testing; the simulator's
 # foot-PDR velocity is the training signal), train PCC (lite, window 10 s) and the fp baseline
 # on P0, evaluate both on P1 and P2 through ONNX, copy the PCC model to models/pretrained/.
-# About 10-15 minutes on two shared CPU cores (PCC 7 min, fp 2 min, the rest simulation and evaluation).
+# 20-45 minutes on two CPU cores (PCC 13 min alone, 36 min beside another training; fp 4-7 min; the rest simulation and evaluation).
 # Environment overrides: WORK (scratch folder, default build/model), TRAIN_MINUTES (P0 length),
 # TEST_MINUTES, EPOCHS, FP_EPOCHS, MAX_MINUTES, THREADS, LR, SHIP, PCC, RECIPE (the PCC model's robustness
 # options, models/README.md "Robustness"; the fp baseline keeps the plain preprocessing). Recordings are reused when a file of the same
@@ -17,11 +17,11 @@ cd "$(dirname "$0")/.."
 
 PCC=${PCC:-.venv/bin/pcc}
 WORK=${WORK:-build/model}
-TRAIN_MINUTES=${TRAIN_MINUTES:-20}
+TRAIN_MINUTES=${TRAIN_MINUTES:-32}
 TEST_MINUTES=${TEST_MINUTES:-5}
-EPOCHS=${EPOCHS:-8}
+EPOCHS=${EPOCHS:-12}
 FP_EPOCHS=${FP_EPOCHS:-6}
-MAX_MINUTES=${MAX_MINUTES:-20}
+MAX_MINUTES=${MAX_MINUTES:-45}
 THREADS=${THREADS:-1}
 LR=${LR:-1e-3}
 RECIPE=${RECIPE:---batch-size 32}

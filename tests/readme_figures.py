@@ -1,9 +1,9 @@
 """The shipped model's accuracy as README.md claims it, with the tolerance written beside each figure.
 
-README's localisation table has rows `| PCC, shipped ... | P1 | 0.237 (±0.10) | 0.429 (±0.20) | ...`:
+README's localisation table has rows `| PCC, shipped ... | P1 | 0.268 (±0.15) | 0.472 (±0.30) | ...`:
 the figure `make model` measured on a 5-minute recording, and how far a short fresh recording
 may stray from it. The default suite re-measures those rows (tests/models/test_pretrained.py
-offline, tests/gateway_api/test_e2e.py through the gateway), so a retrained model or a changed
+offline, tests/gateway/api/test_e2e.py through the gateway), so a retrained model or a changed
 simulator cannot leave the README behind.
 """
 
