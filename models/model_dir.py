@@ -120,6 +120,8 @@ class QuantizationInfo(_Strict):
     activation_type: Literal["int8", "uint8"]
     weight_type: Literal["int8", "uint8"]
     per_channel: bool
+    reduce_range: bool = Field(False, description="weights in 7 bits (no saturation on x86 without VNNI); "
+                               "False in models quantised before it was recorded")
     calibrate_method: str
     calibration_data: str = Field(description="recording whose CIRs calibrated the activation ranges")
     calibration_frames: int = Field(ge=1)

@@ -54,6 +54,12 @@ CHECK_FRAMES = 500
 BATCH_FRAMES = 50
 # U8 activations, S8 weights: the combination onnxruntime's x86 and ARM integer kernels serve fastest.
 ACTIVATION_TYPE, WEIGHT_TYPE = QuantType.QUInt8, QuantType.QInt8
+# Weights in 7 bits: on x86 CPUs without VNNI (AVX2, AVX-512 before Cascade Lake) onnxruntime's U8S8
+# kernels sum u8 x s8 products pairwise into int16 (VPMADDUBSW), which saturates with full-range
+# weights. A model quantised on one gateway may be served on another, so every model avoids it.
+# Measured on a Xeon without VNNI: a small fp network's int8 chart moved 0.36 from fp32 with 8-bit
+# weights and under 0.1 with 7 (tests/models/test_training.py).
+REDUCE_RANGE = True
 TYPE_NAMES = {QuantType.QUInt8: "uint8", QuantType.QInt8: "int8"}
 METHODS = {"minmax": CalibrationMethod.MinMax, "percentile": CalibrationMethod.Percentile,
            "entropy": CalibrationMethod.Entropy}
@@ -160,7 +166,7 @@ def quantize_model_dir(model_path: str | Path, data_path: str | Path, out: str |
         quantize_static(
             str(prepared), str(quantized), TensorReader(info.io.input_name, x_cal),
             quant_format=QuantFormat.QDQ, activation_type=ACTIVATION_TYPE, weight_type=WEIGHT_TYPE,
-            per_channel=per_channel, calibrate_method=METHODS[method],
+            per_channel=per_channel, reduce_range=REDUCE_RANGE, calibrate_method=METHODS[method],
         )
         diff = chart_difference(info, run_charts(source.onnx_path, info, x_check), run_charts(quantized, info, x_check))
         out.mkdir(parents=True, exist_ok=True)
@@ -171,6 +177,7 @@ def quantize_model_dir(model_path: str | Path, data_path: str | Path, out: str |
         "metrics": {},
         "quantization": QuantizationInfo(
             activation_type=TYPE_NAMES[ACTIVATION_TYPE], weight_type=TYPE_NAMES[WEIGHT_TYPE], per_channel=per_channel,
+            reduce_range=REDUCE_RANGE,
             calibrate_method=method, calibration_data=str(data_path), calibration_frames=len(x_cal),
             source_model=str(model_path), source_sha256=onnx_sha256(source.onnx_path),
             chart_diff_mean=round(float(diff.mean()), 5), chart_diff_p99=round(float(np.percentile(diff, 99)), 5),

@@ -40,7 +40,7 @@ def test_int8_directory_says_what_it_is_and_from_what(int8_dir, sim_recording):
     q = info.quantization
     assert info.precision == "int8" and fp32.precision == "fp32"
     assert q.source_model == str(SHIPPED) and q.calibration_data == str(sim_recording) and q.calibration_frames == CALIBRATION_FRAMES
-    assert (q.activation_type, q.weight_type, q.per_channel) == ("uint8", "int8", True)
+    assert (q.activation_type, q.weight_type, q.per_channel, q.reduce_range) == ("uint8", "int8", True, True)
     # same contract for the gateway: links, window, preprocessing and transform are the fp32 model's
     assert info.links == fp32.links and info.preprocessing == fp32.preprocessing and info.transform == fp32.transform
     assert info.metrics == {}  # fp32 validation figures describe another graph
