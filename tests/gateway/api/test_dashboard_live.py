@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from gateway.service.gateway import find_default_model
+from tests.readme_figures import shipped_claims
 from tests.support.accuracy import read_truth
 from tests.support.browser import browser, click_room, give_token, new_page, screenshot  # noqa: F401
 from tests.support.procs import start_emulator, start_gateway, wait_for_position
@@ -146,12 +147,13 @@ def test_marker_follows_the_true_path(live):
     moved = float(np.linalg.norm(np.ptp(truth_at(truth, s[:, 0]), axis=0)))
     print(f"\nmarker vs truth: {len(s)} samples, median {np.median(err):.3f} m, p90 {np.percentile(err, 90):.3f} m, "
           f"walked {moved:.2f} m")
-    metrics = json.loads((live["model"] / "model.json").read_text())["metrics"]
-    # the model's own error on its validation walk (val_mae_m 0.19 m, val_ce90_m 0.33 m for the
-    # shipped model): another person, the training transform, not calibrated on this walk
+    # against what README.md claims for this person (P1, not in the training walk; the training
+    # transform, not calibrated on this walk): 5 s of walk is a small sample of the room, hence
+    # the factors. Not the model's own validation figures: those are the training person's.
+    claim = shipped_claims()["P1"]
     assert len(s) >= 25 and moved > 1.0  # painted frames: headless chromium on a loaded 2-core machine paints at 10-60 Hz
-    assert np.median(err) <= 1.5 * metrics["val_mae_m"], (np.median(err), metrics)
-    assert np.percentile(err, 90) <= 2 * metrics["val_ce90_m"], (np.percentile(err, 90), metrics)
+    assert np.median(err) <= 1.5 * claim.mae_m, (np.median(err), claim)
+    assert np.percentile(err, 90) <= 2 * claim.ce90_m, (np.percentile(err, 90), claim)
 
 
 def test_a_zone_drawn_in_the_page_is_stored_and_lights_up(live):
@@ -228,6 +230,11 @@ def test_the_calibration_workflow_changes_the_positions_served(live):
 
     def served_by(matrix) -> bool:
         p = httpx.get(base + "/position").json()
+        t_end = time.monotonic() + 5.0
+        while not p["present"] and time.monotonic() < t_end:  # no chart while the room reads empty
+            time.sleep(0.1)
+            p = httpx.get(base + "/position").json()
+        assert p["present"], ("the room read empty for 5 s with the walker in it", p)
         expect = np.asarray(matrix) @ np.array([p["chart"][0], p["chart"][1], 1.0])
         return bool(np.allclose([p["x"], p["y"]], expect, atol=2e-3))
 
