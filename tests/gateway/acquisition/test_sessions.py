@@ -143,14 +143,18 @@ def test_acquisition_against_six_peers(peers):
         h = acq.health()
         dumps = acq.serial_dump()
         await acq.stop()
-        return h, dumps
+        return h, dumps, acq.health().superframe.skipped_superframes
 
-    h, dumps = asyncio.run(go())
+    h, dumps, skipped = asyncio.run(go())
     assert sorted(dumps) == list(range(6)) and dumps[4].startswith("node 4 (")
     assert "rx  CIR_REPORT superframe_seq=" in dumps[4] and "tx  SYNC superframe_seq=" in dumps[4]
-    assert 70 <= len(epochs) <= 82
+    assert 70 <= len(epochs) + skipped <= 82
     assert sum(e.complete for e in epochs) >= len(epochs) - 2
-    assert [e.seq for e in epochs] == list(range(epochs[0].seq, epochs[0].seq + len(epochs)))
-    assert h.superframe.rate_hz == pytest.approx(40, abs=1.5)
+    # in order, none twice; a gap only where the loop woke a whole period late and skipped a SYNC
+    # (counted; a fresh CI machine stalled 0.2 s once, skipping 8)
+    gaps = [b.seq - a.seq - 1 for a, b in zip(epochs[:-1], epochs[1:], strict=True)]
+    assert min(gaps) >= 0 and sum(gaps) == skipped <= 12, (gaps, skipped)
+    sent = 1 - skipped / (len(epochs) + skipped)  # the share of superframes whose SYNC went out
+    assert h.superframe.rate_hz == pytest.approx(40 * sent, abs=1.5)
     assert all(n.state == "running" for n in h.nodes)
-    assert h.link("0-4").reports >= 70 and h.node(4).reports_per_s == pytest.approx(160, rel=0.1)
+    assert h.link("0-4").reports >= 70 * sent and h.node(4).reports_per_s == pytest.approx(160 * sent, rel=0.1)
