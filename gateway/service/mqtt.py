@@ -387,7 +387,8 @@ class MqttPublisher:
             backoff_s = min(backoff_s * 2, self.settings.reconnect_max_s)
 
     async def _publish(self, client, item: Outgoing) -> None:
-        await client.publish(item.topic, item.payload, qos=item.qos, retain=item.retain)
+        publishing = client.publish(item.topic, item.payload, qos=item.qos, retain=item.retain)
+        await (_unless_disconnected(client, publishing) if item.qos else publishing)
         self.stats.messages_published += 1
         if item.topic == self.topics.position:
             self.outbox.stats.positions_sent += 1
@@ -459,3 +460,30 @@ def _drop_half_open(client) -> None:
     paho = getattr(client, "_client", None)  # aiomqtt keeps the paho client here (2.x)
     if paho is not None and paho.socket() is not None:
         paho.disconnect()
+
+
+async def _unless_disconnected(client, publishing) -> None:
+    """Await a QoS 1 publish, but give up as soon as the connection is lost.
+
+    aiomqtt (2.5) waits for the PUBACK until its timeout (`[mqtt] timeout_s`) even after paho has
+    reported the connection gone, so a broker that died with a state message in flight kept the
+    publisher "connected", queueing positions instead of counting them dropped, for up to 10 s
+    (tests/gateway/api/test_mqtt_e2e.py caught it). Its `_disconnected` future is where the loss
+    is known first.
+    """
+    import aiomqtt
+
+    disconnected = getattr(client, "_disconnected", None)
+    task = asyncio.ensure_future(publishing)
+    if not isinstance(disconnected, asyncio.Future):
+        await task
+        return
+    await asyncio.wait({task, disconnected}, return_when=asyncio.FIRST_COMPLETED)
+    if task.done():
+        task.result()
+        return
+    task.cancel()
+    with contextlib.suppress(asyncio.CancelledError, aiomqtt.MqttError):
+        await task
+    cause = disconnected.exception()
+    raise aiomqtt.MqttError("the connection was lost while a publish waited for its PUBACK") from cause
