@@ -115,10 +115,11 @@ def start_gateway(node_urls: list[str], model: Path, data_dir: Path, *, token: s
     return p, m.group(1)
 
 
-def wait_for_position(base: str, timeout_s: float = 60.0, poll_s: float = 0.2) -> dict:
-    """Poll `GET /position` until the gateway has produced its first position; return it."""
+def wait_for_position(base: str, timeout_s: float = 60.0, poll_s: float = 0.2, *, present: bool = False) -> dict:
+    """Poll `GET /position` until the gateway has produced a position (with `present`, one with
+    someone in the room, so it has a chart and metres); return it."""
     deadline = time.monotonic() + timeout_s
-    while (r := httpx.get(base + "/position")).status_code != 200:
-        assert time.monotonic() < deadline, f"no position within {timeout_s:g} s"
+    while (r := httpx.get(base + "/position")).status_code != 200 or (present and not r.json()["present"]):
+        assert time.monotonic() < deadline, f"no position{' with someone present' if present else ''} within {timeout_s:g} s"
         time.sleep(poll_s)
     return r.json()

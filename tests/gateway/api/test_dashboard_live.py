@@ -229,12 +229,7 @@ def test_the_calibration_workflow_changes_the_positions_served(live):
     screenshot(page, "dashboard-calibration")
 
     def served_by(matrix) -> bool:
-        p = httpx.get(base + "/position").json()
-        t_end = time.monotonic() + 5.0
-        while not p["present"] and time.monotonic() < t_end:  # no chart while the room reads empty
-            time.sleep(0.1)
-            p = httpx.get(base + "/position").json()
-        assert p["present"], ("the room read empty for 5 s with the walker in it", p)
+        p = wait_for_position(base, 5.0, 0.1, present=True)  # no chart while the room reads empty
         expect = np.asarray(matrix) @ np.array([p["chart"][0], p["chart"][1], 1.0])
         return bool(np.allclose([p["x"], p["y"]], expect, atol=2e-3))
 
