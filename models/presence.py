@@ -8,8 +8,12 @@ superframe by how far the recent average lies from it, in units of the backgroun
     z2[l, k]  = ((m[l, k] - mean[l, k]) / sd[l, k]) ** 2        m: the mean of the last window
     score     = median over links of (mean over taps of z2)       ~0.8 in an empty room
 
-The median over links lets one link disturbed by something else (a door swinging on its path)
-pass, while a person, who shadows or reflects on several links at once, moves it. Each link's
+The median over links lets one link disturbed by something else pass, while a person, who
+shadows or reflects on several links at once, moves it. Something that moves by itself reaches
+every link, though: a door swinging by itself reads as a person. The taps it reaches are left out
+of the score (`Background.nuisance`): declared by the installer as floor areas whose paths'
+delays the mesh's geometry gives (`area_taps`), or learnt at a re-learning (below) from the taps
+that moved. Each link's
 profile is divided by its own energy first, so the receiver's per-packet level control and a
 node's gain drift do not count as presence.
 
@@ -24,14 +28,23 @@ docs/presence.md: a person who stays perfectly still for that long is taken for 
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+import shapely
+from shapely.geometry import Polygon
 
 from models.preprocessing import link_unit_energy
-from pcc.constants import SUPERFRAME_RATE_HZ
+from pcc.constants import BANDWIDTH_HZ, SUPERFRAME_RATE_HZ, TAP_PERIOD_NS
 
 SD_FLOOR = 1e-4  # of a level-normalised tap: keeps a tap that never varied from dividing by zero
+SPEED_OF_LIGHT_M_PER_NS = 0.299_792_458
+#: half the width of the received pulse's main lobe (1 / bandwidth, 2 ns): a reflector's path
+#: changes taps this far either side of its delay
+PULSE_HALF_WIDTH_TAPS = round(1e9 / BANDWIDTH_HZ / TAP_PERIOD_NS)
+AREA_GRID_M = 0.05  # an ignored area is sampled this finely
+AREA_HEIGHT_M = 1.0  # ... at this height: the middle of a door leaf, of a standing person
 
 
 @dataclass(frozen=True)
@@ -47,6 +60,9 @@ class PresenceSettings:
     motion_lag_s: float = 2.0  # windows this far apart are compared for motion
     motion_score: float = 3.0  # median z2 of the window difference above which the room moves
     rebaseline_after_s: float = 5.0  # static this long while "occupied": learn that as empty
+    nuisance_z2: float = 9.0  # a tap that moved this far (z2) at a re-learning changes by itself ...
+    nuisance_spread_taps: int = 3  # ... and so do its neighbours (a swinging door sweeps its delay)
+    nuisance_max_fraction: float = 0.25  # of a link's taps at most are left out of its score
 
     def to_dict(self) -> dict:
         return dict(vars(self))
@@ -73,12 +89,63 @@ def median_of_links(per_link: np.ndarray) -> np.ndarray | float:
     return float(ordered[n // 2]) if n % 2 else float(0.5 * (ordered[n // 2 - 1] + ordered[n // 2]))
 
 
+def area_taps(areas: Sequence[Polygon], link_ends: Sequence[tuple[Sequence[float], Sequence[float]]], *,
+              n_taps: int, first_path_tap: int, height_m: float = AREA_HEIGHT_M,
+              spread_taps: int = PULSE_HALF_WIDTH_TAPS) -> np.ndarray:
+    """(L, T) bool: the taps of each link that a reflector anywhere in `areas` (floor polygons, in
+    room metres) would change. `link_ends` holds each link's (tx xyz, rx xyz); the window puts the
+    first path at `first_path_tap`, so a path via point p lands at its excess delay
+    (|p - tx| + |rx - p| - |rx - tx|) / c after it, widened by the pulse either side.
+
+    This is how an installer tells the detector where something moves by itself (a door that
+    swings, a curtain, a fan): the room's geometry, not a recording, so it holds from the first
+    swing on."""
+    mask = np.zeros((len(link_ends), n_taps), bool)
+    points = []
+    for area in areas:
+        x0, y0, x1, y1 = area.bounds
+        gx, gy = np.meshgrid(np.arange(x0, x1 + AREA_GRID_M, AREA_GRID_M), np.arange(y0, y1 + AREA_GRID_M, AREA_GRID_M))
+        gx, gy = gx.ravel(), gy.ravel()
+        inside = shapely.contains_xy(area, gx, gy) | shapely.intersects_xy(area.boundary, gx, gy)
+        points.append(np.stack([gx[inside], gy[inside], np.full(int(inside.sum()), height_m)], axis=1))
+    p = np.concatenate(points) if points else np.zeros((0, 3))
+    if not len(p):
+        return mask
+    for link, (tx, rx) in enumerate(link_ends):
+        tx, rx = np.asarray(tx, float), np.asarray(rx, float)
+        excess_m = np.linalg.norm(p - tx, axis=1) + np.linalg.norm(p - rx, axis=1) - np.linalg.norm(rx - tx)
+        excess_taps = excess_m / SPEED_OF_LIGHT_M_PER_NS / TAP_PERIOD_NS
+        lo = first_path_tap + int(np.floor(excess_taps.min())) - spread_taps
+        hi = first_path_tap + int(np.ceil(excess_taps.max())) + spread_taps
+        mask[link, max(lo, 0): max(min(hi + 1, n_taps), 0)] = True
+    return mask
+
+
 @dataclass
 class Background:
-    """The empty room: mean and spread of each tap's windowed, level-normalised magnitude."""
+    """The empty room: mean and spread of each tap's windowed, level-normalised magnitude, and the
+    taps the room changes by itself (`nuisance`), which the score leaves out."""
 
     mean: np.ndarray  # (L, T) float32
     var: np.ndarray  # (L, T) float32
+    #: (L, T) bool: taps that changed at a re-learning (a door that swings by itself, a curtain);
+    #: None when the room never changed by itself
+    nuisance: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        self.set_nuisance(self.nuisance)
+
+    def set_nuisance(self, nuisance: np.ndarray | None) -> None:
+        """Score each link by the mean z2 over its other taps from now on."""
+        self.nuisance = None if nuisance is None or not np.any(nuisance) else np.asarray(nuisance, bool)
+        if self.nuisance is None:
+            self._tap_weight = None
+        else:
+            kept = ~self.nuisance
+            self._tap_weight = (kept / np.maximum(kept.sum(axis=-1, keepdims=True), 1)).astype(np.float32)
+
+    def copy(self) -> Background:
+        return Background(self.mean.copy(), self.var.copy(), None if self.nuisance is None else self.nuisance.copy())
 
     @classmethod
     def fit(cls, cir: np.ndarray, window_frames: int) -> Background:
@@ -89,17 +156,44 @@ class Background:
         return cls(mean=m.mean(axis=0), var=np.maximum(m.var(axis=0), SD_FLOOR**2))
 
     def score(self, m: np.ndarray) -> np.ndarray:
-        """Median over links of the mean z2 over taps, for (..., L, T) windowed means."""
-        d = m - self.mean
-        return median_of_links(np.einsum("...t,...t->...", d, d / self.var) / d.shape[-1])
+        """Median over links of the mean z2 over taps (the nuisance taps left out), for (..., L, T)
+        windowed means."""
+        return median_of_links(self.link_z2(m - self.mean))
+
+    def link_z2(self, d: np.ndarray) -> np.ndarray:
+        """(..., L, T) differences -> (..., L): each link's mean z2 over its taps that count."""
+        if self._tap_weight is None:
+            return np.einsum("...t,...t->...", d, d / self.var) / d.shape[-1]
+        return np.einsum("...t,...t->...", d, d * (self._tap_weight / self.var))
+
+    def learn_nuisance(self, delta: np.ndarray, settings: PresenceSettings) -> None:
+        """The room changed by itself by `delta` (L, T) while nobody was there: leave the taps that
+        moved, and their neighbours, out of the score, at most `nuisance_max_fraction` of each link."""
+        z2 = delta.astype(np.float64) ** 2 / self.var
+        moved = z2 > settings.nuisance_z2
+        spread = int(settings.nuisance_spread_taps)
+        if spread > 0:  # dilate along the taps: a swinging reflector sweeps a few taps of delay
+            padded = np.pad(moved, ((0, 0), (spread, spread)))
+            moved = np.any(np.stack([padded[:, i: i + moved.shape[1]] for i in range(2 * spread + 1)]), axis=0)
+        known = np.zeros_like(moved) if self.nuisance is None else self.nuisance
+        mask = moved | known
+        cap = int(settings.nuisance_max_fraction * mask.shape[1])
+        for link in np.flatnonzero(mask.sum(axis=1) > cap):  # the taps known before, then those that moved most
+            priority = np.where(known[link], np.inf, np.where(moved[link], z2[link], -np.inf))
+            mask[link] = False
+            mask[link, np.argsort(-priority)[:cap]] = True
+        self.set_nuisance(mask)
 
     def save(self, path) -> None:
-        np.savez(path, mean=self.mean, var=self.var)
+        extra = {} if self.nuisance is None else {"nuisance": self.nuisance}
+        np.savez(path, mean=self.mean, var=self.var, **extra)
 
     @classmethod
     def load(cls, path) -> Background:
         with np.load(path) as data:
-            return cls(mean=np.asarray(data["mean"], np.float32), var=np.asarray(data["var"], np.float32))
+            nuisance = np.asarray(data["nuisance"], bool) if "nuisance" in data.files else None
+            return cls(mean=np.asarray(data["mean"], np.float32), var=np.asarray(data["var"], np.float32),
+                       nuisance=nuisance)
 
 
 @dataclass(frozen=True)
@@ -114,11 +208,12 @@ class PresenceDetector:
 
     def __init__(self, background: Background | None, settings: PresenceSettings | None = None, *,
                  rate_hz: float = SUPERFRAME_RATE_HZ, present: bool = False,
-                 shape: tuple[int, int] | None = None) -> None:
+                 shape: tuple[int, int] | None = None, ignore: np.ndarray | None = None) -> None:
         """`background` None: no empty room known yet. The detector then says occupied (the safe
         answer) and learns the room once it has been static for `rebaseline_after_s`, with the
         spread of each tap estimated from the receiver noise (half the mean square change between
-        consecutive superframes, over the window)."""
+        consecutive superframes, over the window). `ignore` (L, T) bool: taps the installer said
+        change by themselves (`area_taps`), left out of the score whatever background is used."""
         self.settings = s = settings or PresenceSettings()
         if background is None and shape is None:
             raise ValueError("a detector without a background needs the (links, taps) shape")
@@ -127,7 +222,8 @@ class PresenceDetector:
         if background is None:
             background = Background(np.zeros((n_links, n_taps), np.float32), np.ones((n_links, n_taps), np.float32))
             present = True
-        self.background = Background(background.mean.copy(), background.var.copy())
+        self.ignore = None if ignore is None else np.asarray(ignore, bool)
+        self.background = self._with_ignored(background.copy(), background.nuisance)
         self.rate_hz = float(rate_hz)
         self._previous: np.ndarray | None = None
         self._noise_var = np.zeros((n_links, n_taps), np.float64)
@@ -150,11 +246,17 @@ class PresenceDetector:
         self.background_age_s = 0.0  # since the background was last (re)learnt from scratch
 
     def set_background(self, background: Background) -> None:
-        """An empty room measured on purpose (the installer left the room): use it from now on."""
-        self.background = Background(background.mean.copy(), background.var.copy())
+        """An empty room measured on purpose (the installer left the room): use it from now on. The
+        taps known to change by themselves stay left out (a door keeps swinging after a capture)."""
+        self.background = self._with_ignored(background.copy(), self.background.nuisance)
         self.learning = False
         self.background_age_s = 0.0
         self._static_s, self._static_sum, self._static_n = 0.0, 0.0, 0
+
+    def _with_ignored(self, background: Background, nuisance: np.ndarray | None) -> Background:
+        masks = [m for m in (background.nuisance, nuisance, self.ignore) if m is not None]
+        background.set_nuisance(np.logical_or.reduce(masks) if masks else None)
+        return background
 
     def update(self, cir: np.ndarray, usable_mask: np.ndarray | None = None) -> PresenceState:
         return self.update_magnitudes(normalised_magnitudes(cir), usable_mask)
@@ -190,9 +292,7 @@ class PresenceDetector:
         """Has the room changed between the window `motion_lag_s` ago and this one?"""
         if lagged is None:
             return True
-        d = m - lagged
-        motion = median_of_links(np.einsum("lt,lt->l", d, d / self.background.var) / d.shape[-1])
-        return motion > self.settings.motion_score
+        return median_of_links(self.background.link_z2(m - lagged)) > self.settings.motion_score
 
     def _track_noise(self, mag: np.ndarray) -> None:
         """Until a background exists: the spread of a window's mean from the receiver noise."""
@@ -227,7 +327,10 @@ class PresenceDetector:
                 self._static_sum = self._static_sum + m
                 self._static_n += 1
             if self._static_s >= s.rebaseline_after_s:  # a changed room, not a person: learn it
-                self.background.mean[:] = self._static_sum / self._static_n  # the static run's mean
+                static_mean = self._static_sum / self._static_n
+                if not self.learning:  # what changed by itself will change again: leave it out
+                    self.background.learn_nuisance(static_mean - self.background.mean, s)
+                self.background.mean[:] = static_mean
                 self._static_sum, self._static_n = 0.0, 0
                 self.learning = False
                 self.present = False
@@ -238,9 +341,10 @@ class PresenceDetector:
 
 
 def detect(cir: np.ndarray, background: Background | None, settings: PresenceSettings | None = None, *,
-           rate_hz: float = SUPERFRAME_RATE_HZ, usable_mask: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+           rate_hz: float = SUPERFRAME_RATE_HZ, usable_mask: np.ndarray | None = None,
+           ignore: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Offline: run the streaming detector over (N, L, T) CIRs -> (present (N,) bool, score (N,))."""
-    det = PresenceDetector(background, settings, rate_hz=rate_hz, shape=cir.shape[1:])
+    det = PresenceDetector(background, settings, rate_hz=rate_hz, shape=cir.shape[1:], ignore=ignore)
     present = np.zeros(len(cir), bool)
     score = np.zeros(len(cir), np.float32)
     for i in range(len(cir)):

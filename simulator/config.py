@@ -8,6 +8,7 @@ a TOML file works too, so a user can describe another room without touching the 
 
 from __future__ import annotations
 
+import math
 import tomllib
 from functools import cached_property
 from pathlib import Path
@@ -113,6 +114,14 @@ class Door(_Model):
     width_m: float = Field(default=0.9, gt=0.3, lt=2.0)
     z_m: float = 1.0
     rcs_m2: float = Field(default=1.5, gt=0, le=20)
+
+    def swept_area(self, n_arc: int = 16) -> list[tuple[float, float]]:
+        """The floor the leaf sweeps from closed to fully open, [(x, y), ...]: what an installer
+        marks as a place where something moves by itself (gateway `presence_ignore_areas_m`)."""
+        closed = math.radians(self.closed_towards_deg)
+        arc = [closed + math.radians(self.opens_deg) * i / (n_arc - 1) for i in range(n_arc)]
+        return [(self.hinge_x, self.hinge_y)] + [
+            (self.hinge_x + self.width_m * math.cos(a), self.hinge_y + self.width_m * math.sin(a)) for a in arc]
 
 
 class PulseComponent(_Model):

@@ -51,7 +51,7 @@ from gateway.service.mqtt_settings import MqttSettings
 from gateway.service.position_log import PositionLog
 from gateway.service.positions import Position, PositionEstimator, Transform
 from gateway.service.retention import RetentionRule
-from gateway.service.room import RoomMonitor
+from gateway.service.room import RoomMonitor, ignore_areas_for, ignored_taps
 from gateway.service.settings import ServeSettings
 from gateway.service.zone_service import ZoneService, room_for
 from gateway.service.zones import ZoneEvent
@@ -103,7 +103,8 @@ class Gateway:
         )
         self.worker: InferenceWorker | None = None
         self.room = RoomMonitor(n_links=len(mesh.links), n_taps=mesh.window_taps, rate_hz=rate_hz,
-                                background_path=settings.data_dir / "empty_room.npz" if settings.keep_background else None)
+                                background_path=settings.data_dir / "empty_room.npz" if settings.keep_background else None,
+                                ignore=ignored_taps(ignore_areas_for(settings), mesh))
         # built at start, once the database is open
         self.calibrator: Calibrator | None = None
         self.models: ModelManager | None = None

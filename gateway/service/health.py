@@ -101,6 +101,8 @@ class OccupancyHealth(BaseModel):
     background: Literal["learning", "capturing", "known"] = Field(
         description="learning: no empty room known yet (first static spell is learnt); capturing: POST /occupancy/background running")
     rebaselines: int = Field(description="times a static changed room was re-learnt as empty")
+    ignored_taps: int = Field(0, description="CIR taps (all links) left out of the presence score: those the "
+                                             "presence_ignore_areas_m reach and those that changed at a re-learning")
 
 
 class EnvironmentChange(BaseModel):

@@ -23,17 +23,56 @@ from models.presence import (
     PresenceDetector,
     PresenceSettings,
     PresenceState,
+    area_taps,
     normalised_magnitudes,
 )
+from pcc.errors import UserError
 
 log = logging.getLogger(__name__)
 
 ENVIRONMENT_TAU_S = 60.0  # the running mean of the live room: long enough that a walk averages out
 
 
+def ignore_areas_for(settings) -> list[list[tuple[float, float]]]:
+    """The `presence_ignore_areas_m` setting, else the simulated scenario's door sweep, else none."""
+    if settings.presence_ignore_areas_m is not None:
+        return settings.presence_ignore_areas_m
+    if settings.simulate:
+        from simulator import load_scenario
+
+        door = load_scenario(settings.simulate_scenario).door
+        return [door.swept_area()] if door is not None else []
+    return []
+
+
+def ignored_taps(areas: list, mesh) -> np.ndarray | None:
+    """(L, T) bool of the taps the areas' reflections reach on each of the mesh's links (None: no
+    areas); UserError when an area is not a polygon or the mesh's nodes have no positions."""
+    if not areas:
+        return None
+    from gateway.service.zones import ZoneError, polygon_from_points
+
+    try:
+        polygons = [polygon_from_points(a, f"presence_ignore_areas_m[{i}]") for i, a in enumerate(areas)]
+    except ZoneError as exc:
+        raise UserError(f"invalid serve settings: {exc}") from None
+    where = {int(n["id"]): (float(n["x"]), float(n["y"]), float(n["z"])) for n in mesh.nodes
+             if all(n.get(k) is not None for k in ("x", "y", "z"))}
+    ends = []
+    for link in mesh.links:
+        a, b = (int(i) for i in link.split("-"))
+        if a not in where or b not in where:
+            raise UserError(f"presence_ignore_areas_m needs the positions of the mesh's nodes (x, y, z in the mesh "
+                            f"config); link {link} has a node without one")
+        ends.append((where[a], where[b]))
+    return area_taps(polygons, ends, n_taps=mesh.window_taps,
+                     first_path_tap=mesh.first_path_tap if mesh.first_path_tap is not None else 5)
+
+
 class RoomMonitor:
     def __init__(self, *, n_links: int, n_taps: int, rate_hz: float, background_path: Path | None,
-                 settings: PresenceSettings | None = None) -> None:
+                 settings: PresenceSettings | None = None, ignore: np.ndarray | None = None) -> None:
+        """`ignore` (L, T) bool: taps left out of the presence score (`ignored_taps`)."""
         self.rate_hz = rate_hz
         self.background_path = background_path
         background = None
@@ -45,7 +84,7 @@ class RoomMonitor:
                     background = None
             except (OSError, ValueError, KeyError) as exc:
                 log.warning("empty-room background %s unreadable (%s); learning a new one", background_path, exc)
-        self.detector = PresenceDetector(background, settings, rate_hz=rate_hz, shape=(n_links, n_taps))
+        self.detector = PresenceDetector(background, settings, rate_hz=rate_hz, shape=(n_links, n_taps), ignore=ignore)
         self.t_changed: float | None = None
         self.last_t: float | None = None
         self._lock = threading.Lock()
@@ -113,7 +152,7 @@ class RoomMonitor:
         if self.background_path is not None:
             try:
                 self.background_path.parent.mkdir(parents=True, exist_ok=True)
-                background.save(self.background_path)
+                self.detector.background.save(self.background_path)  # with the taps that change by themselves
             except OSError as exc:
                 log.warning("could not keep the empty-room background in %s: %s", self.background_path, exc)
         self._capture_done.set()
@@ -149,4 +188,5 @@ class RoomMonitor:
             "presence_score": None if d.learning else round(d.score / d.settings.enter_score, 3),
             "background": "capturing" if self.capturing else ("learning" if d.learning else "known"),
             "rebaselines": d.rebaselines,
+            "ignored_taps": 0 if d.background.nuisance is None else int(d.background.nuisance.sum()),
         }

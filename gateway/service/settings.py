@@ -60,6 +60,10 @@ class ServeSettings(BaseSettings):
 
     presence_detection: bool = Field(True, description="occupancy from the CIRs; off: always present (x, y never null)")
     keep_background: bool = Field(True, description="keep the empty-room background in <data_dir>/empty_room.npz")
+    presence_ignore_areas_m: list[list[tuple[float, float]]] | None = Field(
+        None, description="floor areas [[[x, y], ...], ...] in metres where something moves by itself (a door's "
+                          "swing, a curtain): the CIR taps their reflections reach do not count as presence "
+                          "(docs/presence.md); default: the simulated scenario's door, else none")
     position_log: bool = True
     position_log_flush_s: float = Field(1.0, gt=0)
     position_log_retention_s: float = Field(86400.0, ge=0, description="0 keeps every position")

@@ -8,10 +8,20 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from shapely.geometry import Polygon, box
 
 from models.environment import ENVIRONMENT_WARNING_SCORE, InputStats
-from models.presence import Background, PresenceDetector, PresenceSettings, detect, presence_metrics
-from simulator import simulate_recording
+from models.presence import (
+    PULSE_HALF_WIDTH_TAPS,
+    Background,
+    PresenceDetector,
+    PresenceSettings,
+    area_taps,
+    detect,
+    presence_metrics,
+)
+from pcc.constants import LINKS
+from simulator import load_scenario, simulate_recording
 
 SETTINGS = PresenceSettings()
 
@@ -73,3 +83,74 @@ def test_environment_change_separates_the_training_room_from_another_day():
         live = simulate_recording("office", "P1", minutes=1.0, seed=31, pdr=False, session=session)
         score = stats.score(normalised_magnitudes(live.cir).mean(axis=0))
         assert (score > ENVIRONMENT_WARNING_SCORE) == changed, (session, score)
+
+
+def _office_link_ends():
+    scenario = load_scenario("office")
+    node = lambda i: (scenario.node(i).x, scenario.node(i).y, scenario.node(i).z)  # noqa: E731
+    return [(node(int(a)), node(int(b))) for a, b in (link.split("-") for link in LINKS)]
+
+
+def test_area_taps_are_the_delays_of_paths_via_the_area():
+    # tx and rx 3 m apart; a point 2 m off the middle of the line: path 2 x 2.5 m, 2 m (6.67 ns) longer
+    ends = [((0.0, 0.0, 1.0), (3.0, 0.0, 1.0))]
+    mask = area_taps([box(1.49, 1.99, 1.51, 2.01)], ends, n_taps=90, first_path_tap=5)
+    taps = np.flatnonzero(mask[0])
+    assert taps[0] == 5 + 6 - PULSE_HALF_WIDTH_TAPS and taps[-1] == 5 + 7 + PULSE_HALF_WIDTH_TAPS
+    # an area across the direct path reaches the first path itself (clipped at the window's start)
+    across = area_taps([box(1.0, -0.5, 2.0, 0.5)], ends, n_taps=90, first_path_tap=1)
+    assert across[0, 0] and not across[0, 40]
+    assert not area_taps([], ends, n_taps=90, first_path_tap=5).any()
+
+
+@pytest.fixture(scope="module")
+def swinging_door_room():
+    """Session 7, nobody there: its door opens at 120 s and closes at 123 s by itself."""
+    return simulate_recording("office", None, minutes=2.25, seed=23, pdr=False, session=7)
+
+
+def test_a_declared_door_swinging_by_itself_is_not_a_person(swinging_door_room):
+    empty = swinging_door_room
+    background = Background.fit(empty.cir[:400], SETTINGS.window_frames)
+    nobody = np.zeros(len(empty.cir) - 400, bool)
+    present, _ = detect(empty.cir[400:], background, SETTINGS)
+    assert present.sum() / 40 >= 1.5  # the premise: undeclared, the swing reads as a person
+    assert presence_metrics(nobody, present)["seconds_right"] < 1.0
+    door = Polygon(load_scenario("office").door.swept_area())
+    ignore = area_taps([door], _office_link_ends(), n_taps=90, first_path_tap=5)
+    assert 0 < ignore.sum(axis=1).max() <= 0.2 * 90  # a few taps of every link, not the whole window
+    present, _ = detect(empty.cir[400:], background, SETTINGS, ignore=ignore)
+    # declared, at most a blip (the door's energy still shifts every tap's level a little): no second wrong
+    assert present.sum() / 40 <= 0.5
+    assert presence_metrics(nobody, present)["seconds_right"] == 1.0
+
+
+def test_what_changed_at_a_relearning_is_left_out_afterwards():
+    background = Background(np.zeros((3, 90), np.float32), np.full((3, 90), 1e-4, np.float32))
+    delta = np.zeros((3, 90), np.float32)
+    delta[1, 40] = 0.1  # z2 1e2: that tap moved by itself
+    background.learn_nuisance(delta, SETTINGS)
+    spread = SETTINGS.nuisance_spread_taps
+    assert np.flatnonzero(background.nuisance[1]).tolist() == list(range(40 - spread, 41 + spread))
+    assert not background.nuisance[[0, 2]].any()
+    assert background.score(delta[None] * 0) == 0.0
+    # the moved taps no longer count: the same change scores as the empty room
+    assert background.link_z2(delta)[1] == 0.0
+    background.learn_nuisance(np.full((3, 90), 0.1, np.float32), SETTINGS)  # everything moved: capped
+    cap = int(SETTINGS.nuisance_max_fraction * 90)
+    assert background.nuisance.sum(axis=1).tolist() == [cap] * 3
+    assert background.nuisance[1, 40]  # what was known before is kept
+
+
+def test_a_background_keeps_its_ignored_taps_on_disk(tmp_path):
+    nuisance = np.zeros((2, 90), bool)
+    nuisance[0, 10:15] = True
+    Background(np.ones((2, 90), np.float32), np.ones((2, 90), np.float32), nuisance).save(tmp_path / "bg.npz")
+    loaded = Background.load(tmp_path / "bg.npz")
+    assert np.array_equal(loaded.nuisance, nuisance)
+    Background(np.ones((2, 90), np.float32), np.ones((2, 90), np.float32)).save(tmp_path / "old.npz")
+    assert Background.load(tmp_path / "old.npz").nuisance is None
+    # a measured room keeps the taps declared or learnt before it
+    det = PresenceDetector(None, SETTINGS, shape=(2, 90), ignore=nuisance)
+    det.set_background(Background(np.ones((2, 90), np.float32), np.ones((2, 90), np.float32)))
+    assert np.array_equal(det.background.nuisance, nuisance)

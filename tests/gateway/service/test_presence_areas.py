@@ -1,0 +1,46 @@
+"""`presence_ignore_areas_m`: floor areas whose reflections do not count as presence, turned into
+CIR taps from the mesh's node positions (gateway/service/room.py)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from gateway.service.inference import MeshSpec
+from gateway.service.room import RoomMonitor, ignore_areas_for, ignored_taps
+from gateway.service.settings import ServeSettings
+from pcc.errors import UserError
+
+NODES = ({"id": 0, "role": "transceiver", "x": 0.0, "y": 0.0, "z": 1.0},
+         {"id": 1, "role": "transceiver", "x": 4.0, "y": 0.0, "z": 1.0},
+         {"id": 2, "role": "receiver", "x": 2.0, "y": 4.0, "z": 1.0})
+MESH = MeshSpec(links=("0-1", "0-2", "1-2"), first_path_tap=5, nodes=NODES)
+DOOR = [[0.0, 3.0], [0.9, 3.0], [0.9, 3.9], [0.0, 3.9]]
+
+
+def test_an_area_masks_a_few_taps_of_every_link():
+    taps = ignored_taps([DOOR], MESH)
+    assert taps.shape == (3, 90)
+    assert all(0 < n < 30 for n in taps.sum(axis=1))
+    # the door is nearer link 0-2 than link 0-1: its paths there are shorter, so earlier taps
+    assert np.flatnonzero(taps[1])[0] < np.flatnonzero(taps[0])[0]
+    assert ignored_taps([], MESH) is None
+
+
+def test_a_bad_area_or_a_mesh_without_positions_is_refused():
+    with pytest.raises(UserError, match=r"presence_ignore_areas_m\[0\].*degenerate"):
+        ignored_taps([[[0, 0], [1, 1], [2, 2]]], MESH)
+    unplaced = MeshSpec(links=MESH.links, first_path_tap=5,
+                        nodes=tuple({**n, "x": None} if n["id"] == 2 else n for n in NODES))
+    with pytest.raises(UserError, match="positions of the mesh's nodes"):
+        ignored_taps([DOOR], unplaced)
+
+
+def test_the_simulated_room_declares_its_door_and_a_setting_wins(tmp_path):
+    simulated = ServeSettings(data_dir=tmp_path, simulate=True)
+    (area,) = ignore_areas_for(simulated)
+    assert len(area) >= 3
+    assert ignore_areas_for(ServeSettings(data_dir=tmp_path, simulate=True, presence_ignore_areas_m=[])) == []
+    assert ignore_areas_for(ServeSettings(data_dir=tmp_path)) == []
+    monitor = RoomMonitor(n_links=3, n_taps=90, rate_hz=40.0, background_path=None, ignore=ignored_taps([DOOR], MESH))
+    assert monitor.occupancy()["ignored_taps"] == int(ignored_taps([DOOR], MESH).sum())
