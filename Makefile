@@ -35,7 +35,7 @@ demo: $(VENV)/.stamp-run
 
 test: $(VENV)/.stamp-dev system-deps
 	$(BIN)/ruff check $(PY_SOURCES)
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q --durations=25
 
 bench: $(VENV)/.stamp-dev
 	$(BIN)/python -m pytest -q -m slow -s bench tests

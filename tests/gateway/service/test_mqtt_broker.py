@@ -217,3 +217,55 @@ async def test_an_unanswered_connect_is_closed_not_left_open():
         await pub.stop()
         server.close()
         await server.wait_closed()
+
+
+async def _mqtt_packet(reader: asyncio.StreamReader) -> tuple[int, bytes]:
+    """(first byte, body) of one MQTT control packet (fixed header, then the remaining length)."""
+    first = (await reader.readexactly(1))[0]
+    length, shift = 0, 0
+    while True:
+        byte = (await reader.readexactly(1))[0]
+        length |= (byte & 0x7F) << shift
+        shift += 7
+        if not byte & 0x80:
+            break
+    return first, await reader.readexactly(length)
+
+
+async def test_a_connection_lost_while_a_publish_waits_for_its_puback_is_noticed_at_once():
+    """A broker that accepts us and then drops the connection with a QoS 1 message in flight: the
+    publisher says disconnected and reconnects at once, not after the PUBACK's timeout (10 s here;
+    aiomqtt alone waited that long)."""
+    dropped_at: list[float] = []
+
+    async def dies_on_publish(reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
+        try:
+            while True:
+                first, _ = await _mqtt_packet(reader)
+                if first >> 4 == 1:  # CONNECT -> CONNACK, session not present, accepted
+                    writer.write(bytes([0x20, 0x02, 0x00, 0x00]))
+                    await writer.drain()
+                elif first >> 4 == 3 and (first >> 1) & 0x03 == 1:  # a QoS 1 PUBLISH: die before its PUBACK
+                    dropped_at.append(time.monotonic())
+                    return
+        except (asyncio.IncompleteReadError, ConnectionError):
+            pass
+        finally:
+            writer.close()
+
+    server = await asyncio.start_server(dies_on_publish, "127.0.0.1", 0)
+    port = server.sockets[0].getsockname()[1]
+    settings = MqttSettings(url=f"mqtt://127.0.0.1:{port}", gateway_id=GW, reconnect_min_s=0.05,
+                            reconnect_max_s=0.05, timeout_s=10.0)
+    pub = MqttPublisher(settings, Bus())
+    await pub.start()
+    try:
+        await _until(lambda: pub.stats.connection_errors >= 2, timeout_s=5.0)
+        assert len(dropped_at) >= 2 and pub.stats.connects >= 2
+        assert dropped_at[1] - dropped_at[0] < 2.0  # noticed and reconnected well inside the 10 s timeout
+        assert "lost while a publish waited for its PUBACK" in pub.stats.last_error
+        assert pub.stats.messages_published == 0  # the message in flight is not counted as sent
+    finally:
+        await pub.stop()
+        server.close()
+        await server.wait_closed()
