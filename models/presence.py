@@ -264,7 +264,11 @@ class PresenceDetector:
     def update_magnitudes(self, mag: np.ndarray, usable_mask: np.ndarray | None = None) -> PresenceState:
         """The same, from `normalised_magnitudes(cir)` (computed once for several consumers)."""
         s = self.settings
-        if usable_mask is not None and np.count_nonzero(usable_mask) < len(usable_mask):
+        if usable_mask is not None and (usable := np.count_nonzero(usable_mask)) < len(usable_mask):
+            if 2 * usable <= len(usable_mask):
+                # most links lost (a node gone, a host stall): standing in the background's values
+                # they would outvote the links that see someone; this superframe tells nothing
+                return PresenceState(self.present, self.score / s.enter_score, False)
             mag = np.where(np.asarray(usable_mask)[:, None], mag, self.background.mean)  # a lost link: no evidence
         if self.learning:
             self._track_noise(mag)

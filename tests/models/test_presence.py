@@ -154,3 +154,20 @@ def test_a_background_keeps_its_ignored_taps_on_disk(tmp_path):
     det = PresenceDetector(None, SETTINGS, shape=(2, 90), ignore=nuisance)
     det.set_background(Background(np.ones((2, 90), np.float32), np.ones((2, 90), np.float32)))
     assert np.array_equal(det.background.nuisance, nuisance)
+
+
+def test_a_superframe_with_most_links_lost_says_nothing(room5):
+    """Lost links stand in the background's values; when they are most of the links they would
+    outvote those that see the walker, so such a superframe leaves the state as it was."""
+    empty, walk = room5
+    background = Background.fit(empty.cir[:400], SETTINGS.window_frames)
+    present, _ = detect(walk.cir, background, SETTINGS)
+    start = int(np.flatnonzero(present)[0]) + 80  # two seconds into the first presence
+    assert present[start: start + 120].all()
+    usable = np.ones((len(walk.cir), 14), bool)
+    usable[start: start + 120, :9] = False  # nine of fourteen links lost for three seconds
+    still, _ = detect(walk.cir, background, SETTINGS, usable_mask=usable)
+    assert still[start: start + 120].all()
+    usable[start: start + 120, :9], usable[start: start + 120, 9:11] = True, False  # two lost: still scored
+    two_lost, _ = detect(walk.cir, background, SETTINGS, usable_mask=usable)
+    assert two_lost[start: start + 120].mean() > 0.9

@@ -117,9 +117,26 @@ def test_ten_seconds_over_tcp_and_replay(tmp_path):
 
     # The recording replayed through the ring buffer and the shared preprocessing: the same tensors.
     replayed = {e.seq: pre.transform(e.cir, e.usable_mask) for e in replay_epochs(path)}
-    assert len(replayed) == len(live_tensors)
+    live_seqs = [seq for seq, _ in live_tensors]
+    assert len(replayed) == len(live_tensors), (
+        f"replayed {len(replayed)} epochs, live {len(live_tensors)}; only live: "
+        f"{sorted(set(live_seqs) - set(replayed))}, only replayed: {sorted(set(replayed) - set(live_seqs))}; "
+        f"recorded seqs {_recorded_seqs(path)}")
     for seq, tensor in live_tensors:
         np.testing.assert_array_equal(replayed[seq], tensor)
+
+
+def _recorded_seqs(path) -> str:
+    """The recording's seq column, where it is not one superframe after the other (for a failure's message)."""
+    import h5py
+
+    with h5py.File(path, "r") as f:
+        seq = np.asarray(f["seq"][:]) if "seq" in f else None
+        sizes = {name: f[name].shape[0] for name in f if hasattr(f[name], "shape") and f[name].shape}
+    if seq is None:
+        return f"(none; datasets {sizes})"
+    steps = np.flatnonzero(np.diff(seq) != 1)
+    return f"{len(seq)} from {seq[0]} to {seq[-1]}, steps at {[(int(seq[i]), int(seq[i + 1])) for i in steps]}; sizes {sizes}"
 
 
 def test_faults_corrupt_bytes_node_gone_node_silent():
