@@ -78,6 +78,10 @@ class Acquisition:
         self._sf_task: asyncio.Task | None = None
         self._loop: asyncio.AbstractEventLoop | None = None
         self._running = False
+        # False from the end of stop() until the next start(): a report a reader read just before
+        # (a polling thread hands it to the loop later) completes no superframe and reaches no
+        # listener, whose consumer (a recorder, the gateway) may be closed by then
+        self._delivering = True
         self._t_start = 0.0
         self._first_path_tap = config.first_path_tap
         self._scratch = np.empty(config.radio.cir_taps, dtype=np.complex64)
@@ -114,6 +118,7 @@ class Acquisition:
             return
         self._loop = asyncio.get_running_loop()
         self._running = True
+        self._delivering = True
         self._t_start = time.monotonic()
         for s in self.sessions:
             self._tasks.append(asyncio.create_task(s.run(), name=f"node-{s.node.id}"))
@@ -133,6 +138,8 @@ class Acquisition:
         self._sf_task = asyncio.create_task(self._superframes(), name="superframes")
 
     async def stop(self) -> None:
+        """Stop the superframes and the nodes. Epochs completed meanwhile are still delivered; once
+        it returns, no listener is called again (a recorder may be closed right after)."""
         if not self._running:
             return
         self._running = False
@@ -155,6 +162,7 @@ class Acquisition:
         self._tasks.clear()
         if self._pending_callbacks:
             await asyncio.gather(*self._pending_callbacks, return_exceptions=True)
+        self._delivering = False  # after stop() returns, no listener is called again
 
     async def __aenter__(self) -> Acquisition:
         await self.start()
@@ -191,6 +199,8 @@ class Acquisition:
             self._deliver(self.ring.poll(time.monotonic()))
 
     def _on_report(self, session: NodeSession, rep: CirReport, t_read: float) -> None:
+        if not self._delivering:
+            return
         if rep.rx_id != session.node.id:
             self.reports_misrouted += 1
             return
@@ -259,7 +269,7 @@ class Acquisition:
                                  {"age_frames": int(epoch.age_frames[i]), "seq": epoch.seq}))
 
     def _deliver(self, epochs: list[Epoch]) -> None:
-        if not epochs:
+        if not epochs or not self._delivering:
             return
         now = time.monotonic()
         for ep in epochs:
