@@ -10,6 +10,7 @@ from gateway.api.deps import GatewayDep
 from gateway.api.schemas import MeshOut
 from gateway.service.floor_plan import outline_of, walk_zone_for
 from gateway.service.health import GatewayHealth
+from gateway.service.room import ignore_areas_for
 
 router = APIRouter(tags=["health"])
 
@@ -32,4 +33,6 @@ async def mesh(gateway: GatewayDep) -> MeshOut:
     m = gateway.mesh
     return MeshOut(links=list(m.links), nodes=[dict(n) for n in m.nodes], window_taps=m.window_taps, rate_hz=m.rate_hz,
                    room=outline_of(gateway.zones.room if gateway.zones is not None else None),
-                   walk_zone=walk_zone_for(gateway.settings))
+                   walk_zone=walk_zone_for(gateway.settings),
+                   presence_ignore_areas=[[[float(x), float(y)] for x, y in area]
+                                          for area in ignore_areas_for(gateway.settings)])

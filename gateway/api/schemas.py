@@ -103,6 +103,9 @@ class MeshOut(BaseModel):
                                            "zones are checked against); null when unknown")
     walk_zone: list[list[float]] | None = Field(None, description="the walking zone's outline [[x, y], ...] in "
                                                 "metres; null when unknown")
+    presence_ignore_areas: list[list[list[float]]] = Field(
+        default_factory=list, description="floor areas [[[x, y], ...], ...] whose reflections do not count as "
+                                          "presence (a door's sweep: the presence_ignore_areas_m setting)")
 
 
 class LoggedPosition(BaseModel):

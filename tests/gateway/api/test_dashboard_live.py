@@ -22,6 +22,7 @@ from tests.support.require import require
 TOKEN = "dash-token"
 ROOM = [[0, 0], [11, 0], [11, 8], [0, 8]]  # simulator/scenarios/office.toml
 WALK = [[3.4, 1.8], [8.4, 1.8], [8.4, 5.8], [3.4, 5.8]]
+DOOR = [[0.05, 7.0], [0.05, 6.1], [0.95, 7.0]]  # the door's sweep (a triangle is enough for the plan)
 NODE4_UP_S = 16.0  # node 4 drops its connection this long after the gateway connected (again after each return) ...
 NODE4_DOWN_S = 4.0  # ... and is away this long
 NODE4_LINKS = ["0-4", "1-4", "2-4", "3-4"]
@@ -39,6 +40,7 @@ def live(tmp_path_factory, browser):  # noqa: F811
     work = tmp_path_factory.mktemp("dash")
     config = work / "pcc.toml"
     config.write_text(f"[serve]\nroom_polygon_m = {json.dumps(ROOM)}\nwalk_zone_m = {json.dumps(WALK)}\n"
+                      f"presence_ignore_areas_m = {json.dumps([DOOR])}\n"
                       "health_interval_s = 0.25\nposition_log_flush_s = 0.5\n")
     emu, urls = start_emulator(person="P1", seed=5, truth_out=work / "truth.csv",
                                faults=[f"node4.disconnect_after_s={NODE4_UP_S}", f"node4.disconnect_down_s={NODE4_DOWN_S}"])
@@ -113,6 +115,7 @@ def test_page_loads_without_console_errors_and_draws_the_room(live):
     page.wait_for_function("Object.values(window.pcc.state.linkStates).every((s) => s === 'fresh')", timeout=5_000)
     mesh = page.evaluate("window.pcc.state.mesh")
     assert mesh["room"] == ROOM and mesh["walk_zone"] == WALK
+    assert mesh["presence_ignore_areas"] == [DOOR]  # the door's sweep, drawn greyed
     assert sorted(n["role"] for n in mesh["nodes"]) == ["receiver"] * 2 + ["transceiver"] * 4
     # the page's own readouts: rate at 40 Hz, latency, quality, presence
     page.wait_for_function("parseFloat(document.getElementById('rate').textContent) > 35", timeout=5_000)

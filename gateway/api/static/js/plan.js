@@ -53,6 +53,11 @@ export class Plan {
       c.fillStyle = "#e8f0e0"; c.fill();
       c.setLineDash([6, 4]); c.strokeStyle = "#9a8"; c.lineWidth = 1; c.stroke(); c.setLineDash([]);
     }
+    for (const area of mesh.presence_ignore_areas || []) {  // a door's sweep: not counted as presence
+      this.path(area);
+      c.fillStyle = "rgba(150, 150, 150, 0.25)"; c.fill();
+      c.setLineDash([2, 3]); c.strokeStyle = "#888"; c.lineWidth = 1; c.stroke(); c.setLineDash([]);
+    }
     if (mesh.room) { this.path(mesh.room); c.strokeStyle = "#333"; c.lineWidth = 4; c.stroke(); }
     if (s.history.active && s.history.heat && s.history.grid) this.heat(s.history.grid);
     this.zones(s);
