@@ -17,6 +17,16 @@ preprocessing sees it as a magnitude and keeps its sign). A `lite` chart is trai
 (session 0) so rewritten, with the quick recipe of the experiments (4 epochs, lr 1e-3), and set
 beside the plain model of the same recipe and data (`pcc-full-w10` of the experiments' cache).
 Position is read only by `pcc evaluate` of the test people, after training.
+
+`--mode complex` subtracts in the complex domain instead: each report is first aligned, by the
+fractional part of its FP_INDEX (the accumulator samples the pulse at another sub-tap phase in
+every packet; an FFT phase ramp moves it back) and by the carrier phase of its first-path tap
+(random per packet), to unit energy per link; the day's background is the mean of the empty
+room so aligned, and every frame becomes `|aligned - background|`. What is left is the person's
+own paths (and the shadow they cast), whose size depends on where the person is, not on the
+phase of the static multipath at that delay, which the clutter's centimetre jitter redraws
+every day. Without `--cache`, the P0 recording, the plain model and the session-0 test
+recordings are made in `--work` with the same recipe.
 """
 
 from __future__ import annotations
@@ -37,6 +47,7 @@ from tests.support.procs import run_pcc
 SESSIONS = (0, 1, 2, 3, 4)
 PEOPLE = (("P1", 1), ("P2", 2))
 TEST_MINUTES = 3
+RECIPE = ("--epochs", "4", "--lr", "1e-3", "--max-minutes", "4", "--window-s", "10", "--quiet")  # the quick recipe
 
 
 def _pcc(*args: str) -> None:
@@ -59,33 +70,81 @@ def empty_room(work: Path, session: int) -> np.ndarray:
         return link_unit_energy(np.abs(f["cir"][:])).mean(axis=0)
 
 
-def subtracted(path: Path, background: np.ndarray, work: Path) -> Path:
-    out = work / f"{path.stem}-bgsub.h5"
+def aligned(cir: np.ndarray, fp_index: np.ndarray, first_path_tap: int = 5) -> np.ndarray:
+    """(N, L, T) reports -> complex128, each moved by its FP_INDEX's fractional tap, turned to the
+    phase of its first-path tap and scaled to unit energy per link (see the module docstring)."""
+    n_taps = cir.shape[-1]
+    frac = (np.asarray(fp_index, np.float64) % 64.0) / 64.0  # (N, L) FP_INDEX is 10.6 fixed point
+    k = np.fft.fftfreq(4 * n_taps)
+    spectrum = np.fft.fft(cir.astype(np.complex128), n=4 * n_taps, axis=-1)
+    x = np.fft.ifft(spectrum * np.exp(2j * np.pi * k * frac[..., None]), axis=-1)[..., :n_taps]
+    first = x[..., first_path_tap]
+    x /= np.where(np.abs(first) > 0, first / np.maximum(np.abs(first), 1e-30), 1.0)[..., None]
+    return x / np.maximum(np.linalg.norm(x, axis=-1, keepdims=True), 1e-30)
+
+
+def _chunks(n: int, size: int = 2000):
+    return ((i, min(i + size, n)) for i in range(0, n, size))
+
+
+def empty_room_complex(work: Path, session: int) -> np.ndarray:
+    """The day's complex background: mean aligned empty-room report, (L, taps)."""
+    path = simulate(work / f"empty-s{session}.h5", "none", 1.0, 100 + session, session)
+    with h5py.File(path) as f:
+        return aligned(f["cir"][:], f["fp_index"][:]).mean(axis=0)
+
+
+def subtracted(path: Path, background: np.ndarray, work: Path, mode: str = "magnitude") -> Path:
+    out = work / f"{path.stem}-{'bgsub' if mode == 'magnitude' else 'cxsub'}.h5"
     if not out.exists():
         part = out.with_suffix(".part.h5")
         shutil.copy(path, part)
         with h5py.File(part, "r+") as f:
-            f["cir"][...] = (link_unit_energy(np.abs(f["cir"][:])) - background + 1.0).astype(np.complex64)
+            if mode == "magnitude":
+                f["cir"][...] = (link_unit_energy(np.abs(f["cir"][:])) - background + 1.0).astype(np.complex64)
+            else:
+                for a, b in _chunks(len(f["cir"])):
+                    x = aligned(f["cir"][a:b], f["fp_index"][a:b])
+                    f["cir"][a:b] = np.abs(x - background).astype(np.complex64)
         part.replace(out)
     return out
 
 
+def own_cache(work: Path) -> Path:
+    """The quick recipe's P0 recording, plain model and session-0 tests, made here."""
+    cache = work / "cache"
+    (cache / "recordings").mkdir(parents=True, exist_ok=True)
+    train_rec = cache / "recordings" / "P0-10min-seed0.h5"
+    if not train_rec.exists():
+        _pcc("simulate", "--out", str(train_rec), "--person", "P0", "--minutes", "10", "--seed", "0", "--quiet")
+    for person, seed in PEOPLE:
+        simulate(cache / "recordings" / f"{person}-{TEST_MINUTES}min-seed{seed}.h5", person, TEST_MINUTES, seed, 0)
+    plain = cache / "models" / "pcc-full-w10"
+    if not (plain / "model.onnx").exists():
+        _pcc("train", "--data", str(train_rec), "--out", str(plain), *RECIPE)
+    return cache
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--cache", type=Path, required=True, help="the experiments' cache (quick-lite)")
+    ap.add_argument("--cache", type=Path, default=None, help="the experiments' cache (quick-lite); default: made in --work")
     ap.add_argument("--work", type=Path, required=True)
+    ap.add_argument("--mode", choices=("magnitude", "complex"), default="magnitude",
+                    help="subtract level-normalised magnitudes, or aligned complex reports")
     args = ap.parse_args()
     work: Path = args.work
     work.mkdir(parents=True, exist_ok=True)
-    train_rec = args.cache / "recordings" / "P0-10min-seed0.h5"
-    plain = args.cache / "models" / "pcc-full-w10"
+    cache = args.cache or own_cache(work)
+    train_rec = cache / "recordings" / "P0-10min-seed0.h5"
+    plain = cache / "models" / "pcc-full-w10"
     if not (train_rec.exists() and (plain / "model.onnx").exists()):
         sys.exit(f"run `pcc experiment windows --quick` first: {train_rec} or {plain} is missing")
-    backgrounds = {s: empty_room(work, s) for s in SESSIONS}
-    model = work / "model-bgsub"
+    mode = args.mode
+    background_of = empty_room if mode == "magnitude" else empty_room_complex
+    backgrounds = {s: background_of(work, s) for s in SESSIONS}
+    model = work / ("model-bgsub" if mode == "magnitude" else "model-cxsub")
     if not (model / "model.onnx").exists():
-        _pcc("train", "--data", str(subtracted(train_rec, backgrounds[0], work)), "--out", str(model),
-             "--epochs", "4", "--lr", "1e-3", "--max-minutes", "4", "--window-s", "10", "--quiet")
+        _pcc("train", "--data", str(subtracted(train_rec, backgrounds[0], work, mode)), "--out", str(model), *RECIPE)
     rows = []
     print("| session | person | plain MAE / CE90 | background subtracted MAE / CE90 |\n| --- | --- | --- | --- |")
     for s in SESSIONS:
@@ -93,7 +152,7 @@ def main() -> None:
             test = (args.cache / "recordings" / f"{person}-{TEST_MINUTES}min-seed{seed}.h5" if s == 0
                     else simulate(work / f"{person}-s{s}.h5", person, TEST_MINUTES, seed, s))
             a = evaluate(plain, test).summary
-            b = evaluate(model, subtracted(test, backgrounds[s], work)).summary
+            b = evaluate(model, subtracted(test, backgrounds[s], work, mode)).summary
             rows.append({"session": s, "person": person, "plain_mae_m": a["mae_m"], "plain_ce90_m": a["ce90_m"],
                          "bgsub_mae_m": b["mae_m"], "bgsub_ce90_m": b["ce90_m"]})
             print(f"| {s} | {person} | {a['mae_m']:.3f} / {a['ce90_m']:.3f} | {b['mae_m']:.3f} / {b['ce90_m']:.3f} |",
@@ -103,7 +162,7 @@ def main() -> None:
                "same_room_mae_m": {k: float(np.mean([r[k] for r in rows if r["session"] == 0]))
                                    for k in ("plain_mae_m", "bgsub_mae_m")},
                "changed_room_mae_m": {k: float(np.mean([r[k] for r in changed])) for k in ("plain_mae_m", "bgsub_mae_m")}}
-    (work / "result.json").write_text(json.dumps(summary, indent=1))
+    (work / f"result-{mode}.json").write_text(json.dumps(summary, indent=1))
     print(json.dumps({k: v for k, v in summary.items() if k != "rows"}))
 
 

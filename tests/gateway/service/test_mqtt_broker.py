@@ -7,6 +7,7 @@ on it at 40 Hz, and reads what arrives on the broker.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import json
 import time
 
@@ -201,18 +202,25 @@ async def test_an_unanswered_connect_is_closed_not_left_open():
             open_now.discard(writer)
             writer.close()
 
-    server = await asyncio.start_server(silent, "127.0.0.1", 0)
-    port = server.sockets[0].getsockname()[1]
-    settings = MqttSettings(url=f"mqtt://127.0.0.1:{port}", gateway_id=GW, reconnect_min_s=0.05,
-                            reconnect_max_s=0.05, timeout_s=0.2)
-    pub = MqttPublisher(settings, Bus())
-    await pub.start()
-    try:
+    async with _publisher_against(silent, timeout_s=0.2) as pub:
         await _until(lambda: pub.stats.connection_errors >= 4)
         await asyncio.sleep(0.1)
         assert len(accepted) >= 4 and not pub.stats.connected
         assert len(open_now) <= 1, f"{len(open_now)} of {len(accepted)} attempts still open"
         assert "timed out" in pub.stats.last_error
+
+
+@contextlib.asynccontextmanager
+async def _publisher_against(handler, *, timeout_s: float):
+    """A started publisher (retrying every 50 ms) against a hand-made server on loopback."""
+    server = await asyncio.start_server(handler, "127.0.0.1", 0)
+    port = server.sockets[0].getsockname()[1]
+    settings = MqttSettings(url=f"mqtt://127.0.0.1:{port}", gateway_id=GW, reconnect_min_s=0.05,
+                            reconnect_max_s=0.05, timeout_s=timeout_s)
+    pub = MqttPublisher(settings, Bus())
+    await pub.start()
+    try:
+        yield pub
     finally:
         await pub.stop()
         server.close()
@@ -253,19 +261,9 @@ async def test_a_connection_lost_while_a_publish_waits_for_its_puback_is_noticed
         finally:
             writer.close()
 
-    server = await asyncio.start_server(dies_on_publish, "127.0.0.1", 0)
-    port = server.sockets[0].getsockname()[1]
-    settings = MqttSettings(url=f"mqtt://127.0.0.1:{port}", gateway_id=GW, reconnect_min_s=0.05,
-                            reconnect_max_s=0.05, timeout_s=10.0)
-    pub = MqttPublisher(settings, Bus())
-    await pub.start()
-    try:
+    async with _publisher_against(dies_on_publish, timeout_s=10.0) as pub:
         await _until(lambda: pub.stats.connection_errors >= 2, timeout_s=5.0)
         assert len(dropped_at) >= 2 and pub.stats.connects >= 2
         assert dropped_at[1] - dropped_at[0] < 2.0  # noticed and reconnected well inside the 10 s timeout
         assert "lost while a publish waited for its PUBACK" in pub.stats.last_error
         assert pub.stats.messages_published == 0  # the message in flight is not counted as sent
-    finally:
-        await pub.stop()
-        server.close()
-        await server.wait_closed()
