@@ -40,11 +40,15 @@ from pathlib import Path
 import h5py
 import numpy as np
 
+from models.background import align_reports, empty_room_background, residual_magnitude
 from models.evaluate import evaluate
 from models.preprocessing import link_unit_energy
+from models.robustness import pdr_validation_loss
 from tests.support.procs import run_pcc
 
 SESSIONS = (0, 1, 2, 3, 4)
+FIRST_PATH_TAP = 5  # the simulated recordings' (pcc.dataset first_path_tap)
+SELECTION_SESSION = 2  # the selection rule's other day of P0 (as bench/compare_robustness.py)
 PEOPLE = (("P1", 1), ("P2", 2))
 TEST_MINUTES = 3
 RECIPE = ("--epochs", "4", "--lr", "1e-3", "--max-minutes", "4", "--window-s", "10", "--quiet")  # the quick recipe
@@ -56,11 +60,20 @@ def _pcc(*args: str) -> None:
         sys.exit(f"pcc {' '.join(args)} failed:\n{r.stderr[-2000:]}")
 
 
-def simulate(out: Path, person: str, minutes: float, seed: int, session: int) -> Path:
+def simulate(out: Path, person: str, minutes: float, seed: int, session: int, *, pdr: bool = False,
+             others: int = 0) -> Path:
     if not out.exists():
         _pcc("simulate", "--out", str(out), "--person", person, "--minutes", str(minutes), "--seed", str(seed),
-             "--session", str(session), "--no-pdr", "--quiet")
+             "--session", str(session), "--others", str(others), *([] if pdr else ["--no-pdr"]), "--quiet")
     return out
+
+
+def selection_scores(model: Path, other_day: Path) -> dict:
+    """The label-free selection rule's figures (models/README.md "Robustness"): the trainer's own
+    validation PDR loss, the 20-point fit RMSE, and the PDR loss on another day of P0."""
+    info = json.loads((model / "model.json").read_text())
+    return {"val_pdr_loss": info["metrics"].get("best_val_loss"), "ref_rmse_m": info["transform"]["rmse_m"],
+            "other_day_pdr_loss": pdr_validation_loss(model, other_day)}
 
 
 def empty_room(work: Path, session: int) -> np.ndarray:
@@ -68,19 +81,6 @@ def empty_room(work: Path, session: int) -> np.ndarray:
     path = simulate(work / f"empty-s{session}.h5", "none", 1.0, 100 + session, session)
     with h5py.File(path) as f:
         return link_unit_energy(np.abs(f["cir"][:])).mean(axis=0)
-
-
-def aligned(cir: np.ndarray, fp_index: np.ndarray, first_path_tap: int = 5) -> np.ndarray:
-    """(N, L, T) reports -> complex128, each moved by its FP_INDEX's fractional tap, turned to the
-    phase of its first-path tap and scaled to unit energy per link (see the module docstring)."""
-    n_taps = cir.shape[-1]
-    frac = (np.asarray(fp_index, np.float64) % 64.0) / 64.0  # (N, L) FP_INDEX is 10.6 fixed point
-    k = np.fft.fftfreq(4 * n_taps)
-    spectrum = np.fft.fft(cir.astype(np.complex128), n=4 * n_taps, axis=-1)
-    x = np.fft.ifft(spectrum * np.exp(2j * np.pi * k * frac[..., None]), axis=-1)[..., :n_taps]
-    first = x[..., first_path_tap]
-    x /= np.where(np.abs(first) > 0, first / np.maximum(np.abs(first), 1e-30), 1.0)[..., None]
-    return x / np.maximum(np.linalg.norm(x, axis=-1, keepdims=True), 1e-30)
 
 
 def _chunks(n: int, size: int = 2000):
@@ -91,7 +91,7 @@ def empty_room_complex(work: Path, session: int) -> np.ndarray:
     """The day's complex background: mean aligned empty-room report, (L, taps)."""
     path = simulate(work / f"empty-s{session}.h5", "none", 1.0, 100 + session, session)
     with h5py.File(path) as f:
-        return aligned(f["cir"][:], f["fp_index"][:]).mean(axis=0)
+        return empty_room_background(align_reports(f["cir"][:], f["fp_index"][:], FIRST_PATH_TAP))
 
 
 def subtracted(path: Path, background: np.ndarray, work: Path, mode: str = "magnitude") -> Path:
@@ -104,8 +104,8 @@ def subtracted(path: Path, background: np.ndarray, work: Path, mode: str = "magn
                 f["cir"][...] = (link_unit_energy(np.abs(f["cir"][:])) - background + 1.0).astype(np.complex64)
             else:
                 for a, b in _chunks(len(f["cir"])):
-                    x = aligned(f["cir"][a:b], f["fp_index"][a:b])
-                    f["cir"][a:b] = np.abs(x - background).astype(np.complex64)
+                    x = align_reports(f["cir"][a:b], f["fp_index"][a:b], FIRST_PATH_TAP)
+                    f["cir"][a:b] = residual_magnitude(x, background).astype(np.complex64)
         part.replace(out)
     return out
 
@@ -145,20 +145,29 @@ def main() -> None:
     model = work / ("model-bgsub" if mode == "magnitude" else "model-cxsub")
     if not (model / "model.onnx").exists():
         _pcc("train", "--data", str(subtracted(train_rec, backgrounds[0], work, mode)), "--out", str(model), *RECIPE)
+    # the selection rule's figures, label-free, before any test recording is read
+    other_day = simulate(work / f"P0-s{SELECTION_SESSION}-sel.h5", "P0", TEST_MINUTES, 20, SELECTION_SESSION, pdr=True)
+    selection = {"plain": selection_scores(plain, other_day),
+                 mode: selection_scores(model, subtracted(other_day, backgrounds[SELECTION_SESSION], work, mode))}
+    print("| model | val PDR loss | 20-point fit RMSE (m) | PDR loss, P0 other day |\n| --- | --- | --- | --- |")
+    for name, sel in selection.items():
+        print(f"| {name} | {sel['val_pdr_loss']:.4f} | {sel['ref_rmse_m']:.3f} | {sel['other_day_pdr_loss']:.4f} |", flush=True)
     rows = []
     print("| session | person | plain MAE / CE90 | background subtracted MAE / CE90 |\n| --- | --- | --- | --- |")
-    for s in SESSIONS:
+    for s, others in [(s, 0) for s in SESSIONS] + [(1, 1)]:
         for person, seed in PEOPLE:
-            test = (args.cache / "recordings" / f"{person}-{TEST_MINUTES}min-seed{seed}.h5" if s == 0
-                    else simulate(work / f"{person}-s{s}.h5", person, TEST_MINUTES, seed, s))
+            test = (cache / "recordings" / f"{person}-{TEST_MINUTES}min-seed{seed}.h5" if s == 0
+                    else simulate(work / f"{person}-s{s}{'-others' if others else ''}.h5", person, TEST_MINUTES, seed, s,
+                                  others=others))
             a = evaluate(plain, test).summary
             b = evaluate(model, subtracted(test, backgrounds[s], work, mode)).summary
-            rows.append({"session": s, "person": person, "plain_mae_m": a["mae_m"], "plain_ce90_m": a["ce90_m"],
-                         "bgsub_mae_m": b["mae_m"], "bgsub_ce90_m": b["ce90_m"]})
-            print(f"| {s} | {person} | {a['mae_m']:.3f} / {a['ce90_m']:.3f} | {b['mae_m']:.3f} / {b['ce90_m']:.3f} |",
+            label = f"{s} + another walker" if others else str(s)
+            rows.append({"session": s, "others": others, "person": person, "plain_mae_m": a["mae_m"],
+                         "plain_ce90_m": a["ce90_m"], "bgsub_mae_m": b["mae_m"], "bgsub_ce90_m": b["ce90_m"]})
+            print(f"| {label} | {person} | {a['mae_m']:.3f} / {a['ce90_m']:.3f} | {b['mae_m']:.3f} / {b['ce90_m']:.3f} |",
                   flush=True)
-    changed = [r for r in rows if r["session"] != 0]
-    summary = {"rows": rows,
+    changed = [r for r in rows if r["session"] != 0 and not r["others"]]
+    summary = {"selection": selection, "rows": rows,
                "same_room_mae_m": {k: float(np.mean([r[k] for r in rows if r["session"] == 0]))
                                    for k in ("plain_mae_m", "bgsub_mae_m")},
                "changed_room_mae_m": {k: float(np.mean([r[k] for r in changed])) for k in ("plain_mae_m", "bgsub_mae_m")}}

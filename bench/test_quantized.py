@@ -111,6 +111,22 @@ def bare_fps(model: Path, recording: Path, seconds: float = 3.0, config: Session
             "bare_ms_p99": round(float(np.percentile(ms, 99)), 4), "bare_cpu_ms": round(cpu_ms, 4)}
 
 
+def batched_ms_per_frame(model: Path, recording: Path, batches=(1, 8, 32), seconds: float = 1.0) -> dict:
+    """The network's cost a frame when frames are run in batches (what batching replay could win)."""
+    loaded, x = served(model, recording)
+    io = loaded.info.io
+    out = {}
+    for b in batches:
+        feed = {io.input_name: np.ascontiguousarray(np.resize(x, (b,) + x.shape[1:]))}
+        loaded.session.run([io.output_name], feed)
+        n, t0 = 0, time.perf_counter()
+        while time.perf_counter() - t0 < seconds:
+            loaded.session.run([io.output_name], feed)
+            n += 1
+        out[f"batch_{b}_ms_per_frame"] = round((time.perf_counter() - t0) * 1e3 / (n * b), 4)
+    return out
+
+
 def replay_figures(model: Path, recording: Path) -> dict:
     out = _pcc("replay", str(recording), "--model", str(model), "--speed", "max", "--quiet")
     assert out["frames"] == out["fed"] and out["errors"] == 0, out
@@ -265,6 +281,7 @@ def main(argv: list[str]) -> None:
         row = bare_fps(model, recording) | replay_figures(model, recording)
         row["replay_over_bare"] = round(row["replay_fps"] / row["bare_fps"], 3)
         row["replay_over_bare_cpu"] = round(row["bare_cpu_ms"] / row["replay_cpu_ms"], 3)
+        row |= batched_ms_per_frame(model, recording)
         print(f"{model}: {json.dumps(row)}", flush=True)
 
 

@@ -1,0 +1,52 @@
+"""models/background.py: reports aligned by FP_INDEX and first-path phase, and the complex
+empty-room residual (what bench/compare_background_subtraction.py --mode complex feeds the chart)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from models.background import align_reports, empty_room_background, residual_magnitude
+from simulator import simulate_recording
+
+FIRST = 5
+
+
+def _pulse(delay_taps: np.ndarray, n_taps: int = 90) -> np.ndarray:
+    """A smooth pulse (Gaussian, 1.2 taps wide) at each of the given delays, summed."""
+    k = np.arange(n_taps)
+    return np.exp(-0.5 * ((k[None, :] - np.asarray(delay_taps)[:, None]) / 1.2) ** 2).sum(axis=0)
+
+
+def test_a_report_seen_at_any_sub_tap_phase_and_carrier_phase_aligns_to_the_same_one():
+    rng = np.random.default_rng(0)
+    static = np.array([0.0, 7.3, 19.6])  # first path, then two echoes (taps after it)
+    gains = np.array([1.0, 0.5 - 0.3j, 0.2 + 0.25j])
+    reports, fp_index = [], []
+    for frac in (0.0, 0.2, 0.5, 0.77):
+        phase = np.exp(2j * np.pi * rng.random())
+        k = np.arange(90)
+        window = sum(g * np.exp(-0.5 * ((k - (FIRST + frac + d)) / 1.2) ** 2) for g, d in zip(gains, static, strict=True))
+        reports.append(3.0 * phase * window)  # the level control scales it too
+        fp_index.append(64 * (400 + frac))  # the window was cut at floor(FP_INDEX / 64) - FIRST
+    x = align_reports(np.array(reports)[:, None, :], np.array(fp_index)[:, None], FIRST)
+    assert x.shape == (4, 1, 90)
+    np.testing.assert_allclose(np.linalg.norm(x, axis=-1), 1.0)
+    assert np.allclose(x[..., FIRST].imag, 0.0) and (x[..., FIRST].real > 0).all()
+    for other in x[1:]:
+        np.testing.assert_allclose(other, x[0], atol=2e-3)  # the same report, whatever the phases
+
+
+def test_in_an_empty_room_the_residual_is_small_and_a_person_stands_out():
+    empty = simulate_recording("office", None, minutes=0.3, seed=3, pdr=False)
+    walk = simulate_recording("office", "P1", minutes=0.3, seed=4, pdr=False)
+    e = align_reports(empty.cir, empty.extras["fp_index"], FIRST)
+    background = empty_room_background(e[:360])
+    quiet = residual_magnitude(e[360:], background)
+    person = residual_magnitude(align_reports(walk.cir, walk.extras["fp_index"], FIRST), background)
+    assert quiet.dtype == np.float32
+    share = lambda r: float(np.mean(np.sum(r.astype(np.float64) ** 2, axis=-1)))  # noqa: E731 - of unit energy
+    assert share(quiet) < 0.03  # what is left of the room: the receiver's noise (about 1.7 %)
+    assert share(person) > 2.5 * share(quiet)  # the walker's own paths (about 6 %)
+    # unaligned, the same room would leave most of itself: the phases differ from report to report
+    raw = empty.cir / np.linalg.norm(empty.cir, axis=-1, keepdims=True)
+    assert share(np.abs(raw[360:] - raw[:360].mean(axis=0))) > 5 * share(quiet)
