@@ -274,14 +274,22 @@ def test_session_options(bench_set):
 
 
 def main(argv: list[str]) -> None:
-    """`PYTHONPATH=. python bench/test_quantized.py RECORDING MODEL_DIR...`: the bare call and `pcc replay
-    --speed max`, one model after the other in one run, without the rest of the bench."""
-    recording, *models = (Path(a) for a in argv)
+    """`PYTHONPATH=. python bench/test_quantized.py [--live] RECORDING MODEL_DIR...`: the bare call,
+    the network in batches and `pcc replay --speed max` (with `--live`, the live gateway with 100
+    WebSocket clients too), one model after the other in one run, without the rest of the bench."""
+    live = "--live" in argv
+    recording, *models = (Path(a) for a in argv if a != "--live")
     for model in models:
-        row = bare_fps(model, recording) | replay_figures(model, recording)
+        with on_gateway_cpu():
+            row = bare_fps(model, recording) | replay_figures(model, recording)
+            row |= batched_ms_per_frame(model, recording)
         row["replay_over_bare"] = round(row["replay_fps"] / row["bare_fps"], 3)
         row["replay_over_bare_cpu"] = round(row["bare_cpu_ms"] / row["replay_cpu_ms"], 3)
-        row |= batched_ms_per_frame(model, recording)
+        if live:
+            import tempfile
+
+            with tempfile.TemporaryDirectory() as data_dir:
+                row |= live_figures(model, Path(data_dir))
         print(f"{model}: {json.dumps(row)}", flush=True)
 
 
