@@ -51,7 +51,13 @@ FIRST_PATH_TAP = 5  # the simulated recordings' (pcc.dataset first_path_tap)
 SELECTION_SESSION = 2  # the selection rule's other day of P0 (as bench/compare_robustness.py)
 PEOPLE = (("P1", 1), ("P2", 2))
 TEST_MINUTES = 3
-RECIPE = ("--epochs", "4", "--lr", "1e-3", "--max-minutes", "4", "--window-s", "10", "--quiet")  # the quick recipe
+QUICK = {"train_minutes": 10.0, "epochs": 4, "max_minutes": 4.0}  # the experiments' quick recipe
+
+
+def recipe(epochs: int, max_minutes: float, batch_size: int | None = None) -> tuple[str, ...]:
+    batch = ("--batch-size", str(batch_size)) if batch_size else ()
+    return ("--epochs", str(epochs), "--lr", "1e-3", "--max-minutes", f"{max_minutes:g}", "--window-s", "10", *batch,
+            "--quiet")
 
 
 def _pcc(*args: str) -> None:
@@ -110,18 +116,22 @@ def subtracted(path: Path, background: np.ndarray, work: Path, mode: str = "magn
     return out
 
 
-def own_cache(work: Path) -> Path:
-    """The quick recipe's P0 recording, plain model and session-0 tests, made here."""
+def training_recording(cache: Path, minutes: float) -> Path:
+    return cache / "recordings" / f"P0-{minutes:g}min-seed0.h5"
+
+
+def own_cache(work: Path, minutes: float, options: tuple[str, ...]) -> Path:
+    """The recipe's P0 recording, plain model and session-0 tests, made here."""
     cache = work / "cache"
     (cache / "recordings").mkdir(parents=True, exist_ok=True)
-    train_rec = cache / "recordings" / "P0-10min-seed0.h5"
+    train_rec = training_recording(cache, minutes)
     if not train_rec.exists():
-        _pcc("simulate", "--out", str(train_rec), "--person", "P0", "--minutes", "10", "--seed", "0", "--quiet")
+        _pcc("simulate", "--out", str(train_rec), "--person", "P0", "--minutes", f"{minutes:g}", "--seed", "0", "--quiet")
     for person, seed in PEOPLE:
         simulate(cache / "recordings" / f"{person}-{TEST_MINUTES}min-seed{seed}.h5", person, TEST_MINUTES, seed, 0)
     plain = cache / "models" / "pcc-full-w10"
     if not (plain / "model.onnx").exists():
-        _pcc("train", "--data", str(train_rec), "--out", str(plain), *RECIPE)
+        _pcc("train", "--data", str(train_rec), "--out", str(plain), *options)
     return cache
 
 
@@ -131,11 +141,16 @@ def main() -> None:
     ap.add_argument("--work", type=Path, required=True)
     ap.add_argument("--mode", choices=("magnitude", "complex"), default="magnitude",
                     help="subtract level-normalised magnitudes, or aligned complex reports")
+    ap.add_argument("--train-minutes", type=float, default=QUICK["train_minutes"], help="of P0")
+    ap.add_argument("--epochs", type=int, default=QUICK["epochs"])
+    ap.add_argument("--max-minutes", type=float, default=QUICK["max_minutes"], help="wall time of each training")
+    ap.add_argument("--batch-size", type=int, default=None, help="pairs per step (default: pcc train's)")
     args = ap.parse_args()
     work: Path = args.work
     work.mkdir(parents=True, exist_ok=True)
-    cache = args.cache or own_cache(work)
-    train_rec = cache / "recordings" / "P0-10min-seed0.h5"
+    options = recipe(args.epochs, args.max_minutes, args.batch_size)
+    cache = args.cache or own_cache(work, args.train_minutes, options)
+    train_rec = training_recording(cache, args.train_minutes)
     plain = cache / "models" / "pcc-full-w10"
     if not (train_rec.exists() and (plain / "model.onnx").exists()):
         sys.exit(f"run `pcc experiment windows --quick` first: {train_rec} or {plain} is missing")
@@ -144,7 +159,7 @@ def main() -> None:
     backgrounds = {s: background_of(work, s) for s in SESSIONS}
     model = work / ("model-bgsub" if mode == "magnitude" else "model-cxsub")
     if not (model / "model.onnx").exists():
-        _pcc("train", "--data", str(subtracted(train_rec, backgrounds[0], work, mode)), "--out", str(model), *RECIPE)
+        _pcc("train", "--data", str(subtracted(train_rec, backgrounds[0], work, mode)), "--out", str(model), *options)
     # the selection rule's figures, label-free, before any test recording is read
     other_day = simulate(work / f"P0-s{SELECTION_SESSION}-sel.h5", "P0", TEST_MINUTES, 20, SELECTION_SESSION, pdr=True)
     selection = {"plain": selection_scores(plain, other_day),

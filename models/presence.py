@@ -128,8 +128,8 @@ class Background:
 
     mean: np.ndarray  # (L, T) float32
     var: np.ndarray  # (L, T) float32
-    #: (L, T) bool: taps that changed at a re-learning (a door that swings by itself, a curtain);
-    #: None when the room never changed by itself
+    #: (L, T) bool: taps something moving by itself reaches (a door that swings by itself, a
+    #: curtain), declared (`area_taps`) or learnt at a re-learning; None when there are none
     nuisance: np.ndarray | None = None
 
     def __post_init__(self) -> None:

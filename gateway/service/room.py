@@ -30,6 +30,7 @@ from pcc.errors import UserError
 
 log = logging.getLogger(__name__)
 
+MAX_IGNORED_SHARE = 0.5  # of a link's taps that declared areas may reach
 ENVIRONMENT_TAU_S = 60.0  # the running mean of the live room: long enough that a walk averages out
 
 
@@ -65,8 +66,14 @@ def ignored_taps(areas: list, mesh) -> np.ndarray | None:
             raise UserError(f"presence_ignore_areas_m needs the positions of the mesh's nodes (x, y, z in the mesh "
                             f"config); link {link} has a node without one")
         ends.append((where[a], where[b]))
-    return area_taps(polygons, ends, n_taps=mesh.window_taps,
+    taps = area_taps(polygons, ends, n_taps=mesh.window_taps,
                      first_path_tap=mesh.first_path_tap if mesh.first_path_tap is not None else 5)
+    worst = int(np.argmax(taps.sum(axis=1)))
+    if taps[worst].sum() > MAX_IGNORED_SHARE * mesh.window_taps:
+        raise UserError(f"presence_ignore_areas_m reach {int(taps[worst].sum())} of the {mesh.window_taps} taps of link "
+                        f"{mesh.links[worst]}: too much for presence to see anyone there (at most "
+                        f"{int(MAX_IGNORED_SHARE * mesh.window_taps)}); mark only where something moves by itself")
+    return taps
 
 
 class RoomMonitor:

@@ -34,6 +34,8 @@ def test_a_bad_area_or_a_mesh_without_positions_is_refused():
                         nodes=tuple({**n, "x": None} if n["id"] == 2 else n for n in NODES))
     with pytest.raises(UserError, match="positions of the mesh's nodes"):
         ignored_taps([DOOR], unplaced)
+    with pytest.raises(UserError, match="too much for presence to see anyone"):
+        ignored_taps([[[-5, -5], [9, -5], [9, 9], [-5, 9]]], MESH)  # the whole room
 
 
 def test_the_simulated_room_declares_its_door_and_a_setting_wins(tmp_path):
