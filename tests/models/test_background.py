@@ -7,6 +7,7 @@ import numpy as np
 
 from models.background import align_reports, empty_room_background, residual_magnitude
 from simulator import simulate_recording
+from tests.support.real_dw1000 import LOS, load_capture
 
 FIRST = 5
 
@@ -50,3 +51,20 @@ def test_in_an_empty_room_the_residual_is_small_and_a_person_stands_out():
     # unaligned, the same room would leave most of itself: the phases differ from report to report
     raw = empty.cir / np.linalg.norm(empty.cir, axis=-1, keepdims=True)
     assert share(np.abs(raw[360:] - raw[:360].mean(axis=0))) > 5 * share(quiet)
+
+
+def test_on_real_dw1000_captures_the_fp_index_fraction_is_the_sub_tap_phase():
+    """The alignment's premise, on the real chip: moving each capture's window by the fractional
+    part of its FP_INDEX makes the windows of one static link alike (their spread falls to a half
+    or less), where the fraction of another capture would make them less alike. (The captures hold
+    magnitudes only, so the carrier-phase step cannot be checked on them.)"""
+    for name in LOS:
+        cir, reg = load_capture(name)
+        start = reg["FP_INDEX"] // 64 - FIRST  # the window the gateway cuts
+        windows = np.array([c[s: s + 30] for c, s in zip(cir / reg["RXPACC"][:, None], start, strict=True)])
+        spread = lambda x: float(np.mean(np.sum((np.abs(x) - np.abs(x).mean(axis=0)) ** 2, axis=-1)))  # noqa: E731
+        aligned = align_reports(windows, reg["FP_INDEX"], FIRST)
+        shuffled = align_reports(windows, np.random.default_rng(0).permutation(reg["FP_INDEX"]), FIRST)
+        raw = windows / np.linalg.norm(windows, axis=-1, keepdims=True)
+        assert spread(aligned) < 0.6 * spread(raw), name
+        assert spread(shuffled) > spread(aligned), name
