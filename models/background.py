@@ -25,7 +25,8 @@ from __future__ import annotations
 
 import numpy as np
 
-FP_INDEX_SCALE = 64  # FP_INDEX is 10.6 fixed point (DW1000 User Manual 7.2.37)
+from pcc.constants import FP_INDEX_SCALE  # FP_INDEX is 10.6 fixed point
+
 PAD_FACTOR = 4  # the FFT of a window is taken on 4x its length, so the shift does not wrap the tail round
 
 

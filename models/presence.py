@@ -36,10 +36,9 @@ import shapely
 from shapely.geometry import Polygon
 
 from models.preprocessing import link_unit_energy
-from pcc.constants import BANDWIDTH_HZ, SUPERFRAME_RATE_HZ, TAP_PERIOD_NS
+from pcc.constants import BANDWIDTH_HZ, SPEED_OF_LIGHT_MPS, SUPERFRAME_RATE_HZ, TAP_PERIOD_NS
 
 SD_FLOOR = 1e-4  # of a level-normalised tap: keeps a tap that never varied from dividing by zero
-SPEED_OF_LIGHT_M_PER_NS = 0.299_792_458
 #: half the width of the received pulse's main lobe (1 / bandwidth, 2 ns): a reflector's path
 #: changes taps this far either side of its delay
 PULSE_HALF_WIDTH_TAPS = round(1e9 / BANDWIDTH_HZ / TAP_PERIOD_NS)
@@ -114,7 +113,7 @@ def area_taps(areas: Sequence[Polygon], link_ends: Sequence[tuple[Sequence[float
     for link, (tx, rx) in enumerate(link_ends):
         tx, rx = np.asarray(tx, float), np.asarray(rx, float)
         excess_m = np.linalg.norm(p - tx, axis=1) + np.linalg.norm(p - rx, axis=1) - np.linalg.norm(rx - tx)
-        excess_taps = excess_m / SPEED_OF_LIGHT_M_PER_NS / TAP_PERIOD_NS
+        excess_taps = excess_m / SPEED_OF_LIGHT_MPS * 1e9 / TAP_PERIOD_NS
         lo = first_path_tap + int(np.floor(excess_taps.min())) - spread_taps
         hi = first_path_tap + int(np.ceil(excess_taps.max())) + spread_taps
         mask[link, max(lo, 0): max(min(hi + 1, n_taps), 0)] = True
@@ -223,7 +222,7 @@ class PresenceDetector:
             background = Background(np.zeros((n_links, n_taps), np.float32), np.ones((n_links, n_taps), np.float32))
             present = True
         self.ignore = None if ignore is None else np.asarray(ignore, bool)
-        self.background = self._with_ignored(background.copy(), background.nuisance)
+        self.background = self._with_ignored(background.copy())
         self.rate_hz = float(rate_hz)
         self._previous: np.ndarray | None = None
         self._noise_var = np.zeros((n_links, n_taps), np.float64)
@@ -253,8 +252,9 @@ class PresenceDetector:
         self.background_age_s = 0.0
         self._static_s, self._static_sum, self._static_n = 0.0, 0.0, 0
 
-    def _with_ignored(self, background: Background, nuisance: np.ndarray | None) -> Background:
-        masks = [m for m in (background.nuisance, nuisance, self.ignore) if m is not None]
+    def _with_ignored(self, background: Background, carried: np.ndarray | None = None) -> Background:
+        """`background` with the declared taps, and those `carried` over from the one it replaces."""
+        masks = [m for m in (background.nuisance, carried, self.ignore) if m is not None]
         background.set_nuisance(np.logical_or.reduce(masks) if masks else None)
         return background
 

@@ -10,6 +10,8 @@ from __future__ import annotations
 #: Channel 3 bandwidth (DW1000 User Manual v2.18, table 34); the 64 MHz PRF accumulator samples at
 #: twice this rate.
 BANDWIDTH_HZ = 499.2e6
+#: In vacuum (and, to 0.03 %, in air): path lengths to delays.
+SPEED_OF_LIGHT_MPS = 299_792_458.0
 #: Accumulator tap period: 1 / (2 x 499.2 MHz) = 1.0016 ns (DW1000 User Manual 7.2.37).
 TAP_PERIOD_NS = 1e9 / (2.0 * BANDWIDTH_HZ)
 #: FP_INDEX is 10.6 fixed point: accumulator taps x 64.

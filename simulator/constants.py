@@ -2,9 +2,14 @@
 
 from __future__ import annotations
 
-from pcc.constants import BANDWIDTH_HZ, FP_INDEX_SCALE, TAP_PERIOD_NS, WINDOW_TAPS  # noqa: F401 - re-exported
+from pcc.constants import (  # noqa: F401 - re-exported
+    BANDWIDTH_HZ,
+    FP_INDEX_SCALE,
+    SPEED_OF_LIGHT_MPS,
+    TAP_PERIOD_NS,
+    WINDOW_TAPS,
+)
 
-SPEED_OF_LIGHT_MPS = 299_792_458.0
 #: DW1000 channel 3 centre frequency (DW1000 User Manual v2.18, table 34).
 CARRIER_HZ = 4_492.8e6
 #: Accumulator length at 64 MHz PRF.

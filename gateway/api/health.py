@@ -10,7 +10,6 @@ from gateway.api.deps import GatewayDep
 from gateway.api.schemas import MeshOut
 from gateway.service.floor_plan import outline_of, walk_zone_for
 from gateway.service.health import GatewayHealth
-from gateway.service.room import ignore_areas_for
 
 router = APIRouter(tags=["health"])
 
@@ -35,4 +34,4 @@ async def mesh(gateway: GatewayDep) -> MeshOut:
                    room=outline_of(gateway.zones.room if gateway.zones is not None else None),
                    walk_zone=walk_zone_for(gateway.settings),
                    presence_ignore_areas=[[[float(x), float(y)] for x, y in area]
-                                          for area in ignore_areas_for(gateway.settings)])
+                                          for area in gateway.presence_ignore_areas])

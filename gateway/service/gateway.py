@@ -102,9 +102,10 @@ class Gateway:
             history_capacity=max(100, int(settings.chart_history_s * rate_hz)),
         )
         self.worker: InferenceWorker | None = None
+        self.presence_ignore_areas = ignore_areas_for(settings)  # read once: GET /mesh serves them too
         self.room = RoomMonitor(n_links=len(mesh.links), n_taps=mesh.window_taps, rate_hz=rate_hz,
                                 background_path=settings.data_dir / "empty_room.npz" if settings.keep_background else None,
-                                ignore=ignored_taps(ignore_areas_for(settings), mesh))
+                                ignore=ignored_taps(self.presence_ignore_areas, mesh))
         # built at start, once the database is open
         self.calibrator: Calibrator | None = None
         self.models: ModelManager | None = None
