@@ -113,7 +113,12 @@ def test_ten_seconds_over_tcp_and_replay(tmp_path):
     # Every missing report is one the simulated radio lost (about 0.5 % of frames): none lost in the gateway.
     assert missing <= radio_lost + 14 * 2 + 10
     assert complete >= 0.99 * (1 - 0.005) ** 14 - 0.03
-    assert h.superframe.late_reports == 0 and h.superframe.duplicate_reports == 0
+    # A report arrives late only where a host stall held it past its superframe's deadline: then the
+    # epoch went out without it (degraded) and the report is counted, not delivered twice. A fresh CI
+    # machine stalled, skipped superframes and counted 14 late reports: one superframe's worth.
+    stalls = skipped + h.superframe.late_wakeups
+    assert h.superframe.late_reports <= len(cfg.link_pairs) * stalls, (h.superframe.late_reports, stalls)
+    assert h.superframe.duplicate_reports == 0
     # ~6 % of 400 superframes lose a report; without FINAL each would wait ~25 ms for the next one
     assert len(lag_lost_ms) >= 5 and np.median(lag_lost_ms) < 10.0, lag_lost_ms
     assert all(nd.crc_errors == 0 and nd.state == "running" for nd in h.nodes)
