@@ -5,9 +5,12 @@ P1 and P2 (seeds 1 and 2, never seen in training): MAE and CE90 in the training 
 and after each kind of change (`models.robustness.CHANGE_KINDS`: the metal cabinet moved 0.3 m,
 the door opened to 60 degrees, node gains +-1 dB, another person walking, a whole drawn day), with
 the model's own transform and after an affine refit on k = 3, 5, 10, 20 reference points of the
-test recording (the gateway's POST /calibrate with k new points). Recordings of
-ROBUST_TEST_MINUTES (3) minutes, cached in ROBUST_WORK (build/robust/recordings). About 5 minutes
-on two shared cores.
+test recording (the gateway's POST /calibrate with k new points). The shipped model
+(complex_residual) subtracts each test room's own empty room, one simulated minute of it, as the
+gateway does once it has captured or learnt it; the last column is the same model with the
+training day's background instead (a gateway that has not yet seen the room empty). Recordings
+of ROBUST_TEST_MINUTES (3) minutes, cached in ROBUST_WORK (build/robust/recordings). About 5
+minutes on two shared cores.
 """
 
 from __future__ import annotations
@@ -24,20 +27,29 @@ REPO = Path(__file__).resolve().parents[1]
 @pytest.mark.slow
 @pytest.mark.timeout(3600)
 def test_shipped_model_after_each_kind_of_change():
-    from models.robustness import CHANGE_KINDS, REFIT_POINTS, refit_scores, simulate_change
+    from models.robustness import (
+        CHANGE_KINDS,
+        REFIT_POINTS,
+        refit_scores,
+        simulate_change,
+        simulate_empty_room,
+    )
 
     minutes = float(os.environ.get("ROBUST_TEST_MINUTES", "3"))
     work = Path(os.environ.get("ROBUST_WORK", REPO / "build/robust/recordings"))
     model = REPO / "models" / "pretrained"
     rows = {}
     for kind in (None, *CHANGE_KINDS):
+        empty = simulate_empty_room(work / f"empty-{kind or 's0'}.h5", kind)
         for person, seed in (("P1", 1), ("P2", 2)):
             name = f"{person}-s0" if kind is None else f"{person}-{kind}"
             path = simulate_change(work / f"{name}-{minutes:g}min.h5", kind, person, minutes, seed)
-            rows[(kind or "same room", person)] = refit_scores(model, path, REFIT_POINTS)
-    cols = ["model", *(f"k={k}" for k in REFIT_POINTS)]
+            rows[(kind or "same room", person)] = s = refit_scores(model, path, REFIT_POINTS, empty_room=empty)
+            s["training day's background"] = refit_scores(model, path, (), empty_room=None)["model"]
+    cols = ["model", *(f"k={k}" for k in REFIT_POINTS), "training day's background"]
     print(f"\nshipped model {model}, {minutes:g}-minute test recordings; MAE / CE90 (m)")
-    print("| room | person | model's transform | " + " | ".join(f"refit on {k} points" for k in REFIT_POINTS) + " |")
+    print("| room | person | model's transform | " + " | ".join(f"refit on {k} points" for k in REFIT_POINTS)
+          + " | model's transform, training day's empty room |")
     print("| --- " * (2 + len(cols)) + "|")
     for (kind, person), s in rows.items():
         print(f"| {kind} | {person} | " + " | ".join(f"{s[c]['mae_m']:.3f} / {s[c]['ce90_m']:.3f}" for c in cols) + " |")

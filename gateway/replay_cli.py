@@ -46,7 +46,7 @@ def recording_epochs(path: Path):
     """
     import h5py
 
-    from gateway.acquisition.recorder import replay_epochs
+    from gateway.acquisition.recorder import recording_diag, replay_epochs
     from gateway.acquisition.ring_buffer import epochs_from_recording
     from pcc.dataset import read_recording
 
@@ -57,7 +57,7 @@ def recording_epochs(path: Path):
         return
     rec = read_recording(path)
     yield from epochs_from_recording(rec.cir, rec.t, link_mask=~np.asarray(rec.extras["link_lost"], dtype=bool),
-                                     hold_frames=int(rec.meta.extra.get("hold_frames", 3)))
+                                     diag=recording_diag(rec.extras), hold_frames=int(rec.meta.extra.get("hold_frames", 3)))
 
 
 async def replay_recording(path: Path, model_dir: Path | None, speed: float | None, *, quiet: bool = True,
@@ -187,6 +187,8 @@ async def replay_recording(path: Path, model_dir: Path | None, speed: float | No
         "speed": "max" if speed is None else speed,
         "model": str(model_dir),
         "calibrated": gateway.estimator.transform is not None,
+        # complex_residual models: whose empty room was subtracted at the end ("model": the training day's)
+        "chart_background": gateway.model.background_source,
     }
     seqs = np.array(sorted(positions))
     # seq of a replayed frame = its index in the recording (unless the file stores `seq`)

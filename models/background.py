@@ -28,6 +28,18 @@ import numpy as np
 from pcc.constants import FP_INDEX_SCALE  # FP_INDEX is 10.6 fixed point
 
 PAD_FACTOR = 4  # the FFT of a window is taken on 4x its length, so the shift does not wrap the tail round
+_RAMPS: dict[int, np.ndarray] = {}  # n_taps -> (FP_INDEX_SCALE, PAD_FACTOR * n_taps) phase ramps
+
+
+def _ramps(n_taps: int) -> np.ndarray:
+    """The FFT phase ramp of every fractional tap FP_INDEX can report (64 of them), computed once:
+    the gateway aligns 14 reports per superframe, and the exponentials were most of that cost."""
+    ramps = _RAMPS.get(n_taps)
+    if ramps is None:
+        k = np.fft.fftfreq(PAD_FACTOR * n_taps)
+        frac = np.arange(FP_INDEX_SCALE) / FP_INDEX_SCALE
+        ramps = _RAMPS[n_taps] = np.exp(2j * np.pi * frac[:, None] * k[None])
+    return ramps
 
 
 def align_reports(cir: np.ndarray, fp_index: np.ndarray, first_path_tap: int) -> np.ndarray:
@@ -35,10 +47,9 @@ def align_reports(cir: np.ndarray, fp_index: np.ndarray, first_path_tap: int) ->
     docstring): first path moved onto `first_path_tap`, its phase zero, unit energy per link."""
     cir = np.asarray(cir)
     n_taps = cir.shape[-1]
-    frac = (np.asarray(fp_index, np.float64) % FP_INDEX_SCALE) / FP_INDEX_SCALE
-    k = np.fft.fftfreq(PAD_FACTOR * n_taps)
+    frac_index = np.asarray(fp_index).astype(np.int64) % FP_INDEX_SCALE
     spectrum = np.fft.fft(cir.astype(np.complex128), n=PAD_FACTOR * n_taps, axis=-1)
-    x = np.fft.ifft(spectrum * np.exp(2j * np.pi * k * frac[..., None]), axis=-1)[..., :n_taps]
+    x = np.fft.ifft(spectrum * _ramps(n_taps)[frac_index], axis=-1)[..., :n_taps]
     first = x[..., first_path_tap]
     size = np.abs(first)
     x /= np.where(size > 0, first / np.where(size > 0, size, 1.0), 1.0)[..., None]
@@ -49,6 +60,48 @@ def align_reports(cir: np.ndarray, fp_index: np.ndarray, first_path_tap: int) ->
 def empty_room_background(aligned_empty: np.ndarray) -> np.ndarray:
     """(N, L, T) aligned reports of an empty room -> (L, T): their mean."""
     return np.asarray(aligned_empty).mean(axis=0)
+
+
+class BackgroundMean:
+    """The mean aligned report per link, summed chunk by chunk or frame by frame: a recording
+    streamed by `pcc train --empty-room`, or the gateway's empty-room frames. A lost or non-finite
+    report is no sample of the room."""
+
+    def __init__(self, shape: tuple[int, int]) -> None:
+        self.total = np.zeros(shape, np.complex128)
+        self.counts = np.zeros(shape[0], np.int64)
+
+    def add(self, aligned: np.ndarray, usable: np.ndarray | None = None) -> None:
+        """(N, L, T) or (L, T) aligned reports, `usable` (N, L) or (L,) True for a fresh report."""
+        aligned = np.asarray(aligned)
+        if aligned.ndim == 2:
+            aligned = aligned[None]
+            usable = None if usable is None else np.asarray(usable)[None]
+        ok = np.isfinite(aligned).all(axis=-1)
+        if usable is not None:
+            ok &= np.asarray(usable, bool)
+        self.total += np.where(ok[..., None], aligned, 0).sum(axis=0)
+        self.counts += ok.sum(axis=0)
+
+    def mean(self) -> np.ndarray:
+        """(L, T) complex128; NaN on a link without a sample (refused by `check_background`)."""
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return np.where(self.counts[:, None] > 0, self.total / np.maximum(self.counts, 1)[:, None], np.nan)
+
+
+class BackgroundError(ValueError):
+    """A background that cannot be subtracted: wrong shape, or a link with no sample."""
+
+
+def check_background(background: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """`background` as complex128 of `shape` (L, T); BackgroundError naming what is wrong."""
+    b = np.asarray(background)
+    if b.shape != tuple(shape):
+        raise BackgroundError(f"an empty-room background must have shape {tuple(shape)} (links x taps), got {b.shape}")
+    bad = ~np.isfinite(b).all(axis=-1)
+    if bad.any():
+        raise BackgroundError(f"the empty-room background has no usable report on link(s) {np.flatnonzero(bad).tolist()}")
+    return b.astype(np.complex128)
 
 
 def residual_magnitude(aligned: np.ndarray, background: np.ndarray) -> np.ndarray:

@@ -30,13 +30,16 @@ from models.preprocessing import PREPROCESSING_KIND, PREPROCESSING_KINDS
 @click.option("--max-minutes", type=float, default=None, help="stop training after this wall time (then export)")
 @click.option("--threads", type=int, default=1, show_default=True, help="torch CPU threads (1 is fastest on shared cores)")
 @click.option("--normalise", type=click.Choice(PREPROCESSING_KINDS), default=PREPROCESSING_KIND, show_default=True,
-              help="input normalisation (models/preprocessing.py): link_energy divides out each link's level")
+              help="input normalisation (models/preprocessing.py): link_energy divides out each link's level; "
+              "complex_residual subtracts the empty room (needs --empty-room)")
+@click.option("--empty-room", "empty_room", type=click.Path(path_type=Path), default=None,
+              help="a recording of the training room with nobody in it (complex_residual's background)")
 @click.option("--augment", default="", help=f"comma-separated training augmentations: {', '.join(AUGMENT_KINDS)} (models/augment.py)")
 @click.option("--resume", is_flag=True, help="continue from DIR/checkpoint.pt")
 @click.option("--int8-out", "int8_out", type=click.Path(path_type=Path), default=None,
               help="also write an int8 model directory here, calibrated on the training recording (pcc quantize)")
 @click.option("--quiet", is_flag=True, help="no progress bar")
-def train(data, out, method, window_s, links, arch, epochs, width, device, seed, lr, batch_size, beta_tau_s, reference_points, max_minutes, threads, normalise, augment, resume, int8_out, quiet):
+def train(data, out, method, window_s, links, arch, epochs, width, device, seed, lr, batch_size, beta_tau_s, reference_points, max_minutes, threads, normalise, empty_room, augment, resume, int8_out, quiet):
     """Train a chart (or the supervised baseline); writes DIR/model.onnx and DIR/model.json."""
     from models.train import TrainConfig
     from models.train import train as run_training
@@ -51,7 +54,7 @@ def train(data, out, method, window_s, links, arch, epochs, width, device, seed,
         data=data, out=out, method=method, window_s=window_s, links=links, arch=arch, epochs=epochs, width=width,
         device=device, seed=seed, lr=lr, batch_size=batch_size, beta_tau_s=beta_tau_s, reference_points=reference_points,
         max_minutes=max_minutes, threads=threads, resume=resume, progress=not quiet, normalise=normalise,
-        augment=augment_kinds,
+        augment=augment_kinds, empty_room=empty_room,
     )
     result = run_training(cfg)
     t = result.info.training
@@ -102,12 +105,15 @@ def quantize(model, data, out, frames, method):
 @click.option("--model", "model", required=True, type=click.Path(path_type=Path), help="model directory")
 @click.option("--data", "data", required=True, type=click.Path(path_type=Path), help="recording with reference positions")
 @click.option("--plot", "plot", type=click.Path(path_type=Path), default=None, help="PNG: path, chart, error CDF")
-def evaluate(model, data, plot):
+@click.option("--empty-room", "empty_room", type=click.Path(path_type=Path), default=None,
+              help="complex_residual models: an empty-room recording of the data's room and day, subtracted instead "
+              "of the model's training day (what the gateway measures in its own room)")
+def evaluate(model, data, plot, empty_room):
     """Score a model directory (ONNX, as the gateway serves it) on a recording: MAE, CE90, chart quality."""
     from models.evaluate import evaluate as run_evaluation
     from models.evaluate import plot_evaluation
 
-    ev = run_evaluation(model, data)
+    ev = run_evaluation(model, data, empty_room=empty_room)
     if plot is not None:
         plot_evaluation(ev, plot)
         ev.summary["plot"] = str(plot)

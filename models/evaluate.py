@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from models import affine, metrics
-from models.data import prepare
+from models.data import background_from_recording, prepare
 from models.model_dir import ModelDir, load_model_dir
 from models.preprocessing import CirPreprocessor
 from pcc.errors import UserError
@@ -37,13 +37,21 @@ def run_onnx(model: ModelDir, x: np.ndarray, batch: int = 1024) -> np.ndarray:
     return np.concatenate(out).astype(np.float64)
 
 
-def evaluate(model_path: str | Path, data_path: str | Path, max_chart_points: int = 2000) -> Evaluation:
+def evaluate(model_path: str | Path, data_path: str | Path, max_chart_points: int = 2000, *,
+             empty_room: str | Path | None = None) -> Evaluation:
+    """`empty_room`: a recording of the data's room, empty, whose background a `complex_residual`
+    model subtracts instead of its training day's (the gateway measures its own the same way)."""
     model = load_model_dir(model_path)
     info = model.info
     if info.transform is None:
         raise UserError(f"model {model_path} has no chart->metres transform in model.json: positions in metres cannot be scored")
     pre = CirPreprocessor.from_model_info(info)
-    data = prepare(data_path, info.links, preprocessor=pre)
+    background = None
+    if empty_room is not None:
+        if not pre.needs_fp_index:
+            raise UserError(f"--empty-room: model {model_path} ({pre.kind}) subtracts no background")
+        background, _ = background_from_recording(empty_room, info.links)
+    data = prepare(data_path, info.links, preprocessor=pre, background=background)
     if data.position is None:
         raise UserError(f"recording {data_path} has no `position` dataset: nothing to score the model against")
     if data.x.shape[2] != info.window_taps:

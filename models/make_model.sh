@@ -5,7 +5,8 @@
 #   make model            (or: bash models/make_model.sh)
 #
 # Steps: simulate office recordings (P0 for training, P1 and P2 for testing; the simulator's
-# foot-PDR velocity is the training signal), train PCC (lite, window 10 s) and the fp baseline
+# foot-PDR velocity is the training signal; one minute of the empty room, whose background the
+# chart subtracts), train PCC (lite, window 10 s, complex_residual) and the fp baseline
 # on P0, evaluate both on P1 and P2 through ONNX, copy the PCC model to models/pretrained/.
 # 20-45 minutes on two CPU cores (PCC 13 min alone, 36 min beside another training; fp 4-7 min; the rest simulation and evaluation).
 # Environment overrides: WORK (scratch folder, default build/model), TRAIN_MINUTES (P0 length),
@@ -24,7 +25,7 @@ FP_EPOCHS=${FP_EPOCHS:-6}
 MAX_MINUTES=${MAX_MINUTES:-45}
 THREADS=${THREADS:-1}
 LR=${LR:-1e-3}
-RECIPE=${RECIPE:---batch-size 32}
+RECIPE=${RECIPE:---batch-size 32 --normalise complex_residual --empty-room $WORK/none.h5}
 SHIP=${SHIP:-1}  # 0: leave models/pretrained alone (other recipes, e.g. TRAIN_MINUTES=20)
 mkdir -p "$WORK"
 
@@ -39,6 +40,7 @@ simulate() {  # person seed minutes -> $WORK/<person>.h5 (a link to the file nam
 simulate P0 0 "$TRAIN_MINUTES"
 simulate P1 1 "$TEST_MINUTES"
 simulate P2 2 "$TEST_MINUTES"
+simulate none 100 1  # the training room with nobody in it (session 0, as P0)
 
 for method in pcc fp; do
     echo "== train $method on P0 -> $WORK/$method" >&2

@@ -36,11 +36,15 @@ class _Strict(BaseModel):
 class PreprocessingInfo(_Strict):
     """Constants of `models.preprocessing.CirPreprocessor`."""
 
-    kind: Literal["magnitude_global_max", "link_energy"] = "magnitude_global_max"
+    kind: Literal["magnitude_global_max", "link_energy", "complex_residual"] = "magnitude_global_max"
     scale: float = Field(gt=0, description="largest levelled tap value of the training set (magnitude_global_max: "
                          "DW1000 accumulator units; link_energy: magnitude over the window's RMS)")
     clip_max: float = Field(1.0, gt=0, description="ceiling of the scaled magnitudes")
     fill_profile: list[list[float]] = Field(description="(L, window_taps) scaled mean magnitude per link, for missing links")
+    background: list[list[list[float]]] | None = Field(
+        None, description="complex_residual: (L, window_taps, 2) real and imaginary parts of the training day's "
+        "empty-room background (mean aligned report); the gateway subtracts its own room's instead once it has one")
+    first_path_tap: int | None = Field(None, ge=0, description="complex_residual: the tap the first path is aligned onto")
 
 
 class TransformInfo(_Strict):

@@ -28,6 +28,14 @@ Two kinds (``model.json`` ``preprocessing.kind``):
   the person's echo and shadow redistribute the energy between taps), which a per-link gain
   cannot change. It gives up the links' absolute strengths, which is the part a changed room and
   the level control alter.
+* ``complex_residual``: each report aligned (its FP_INDEX's sub-tap phase and its first path's
+  carrier phase taken out, unit energy per link, `models.background`), the room's empty-room
+  background subtracted *in the complex domain*, and the magnitude of what is left: the
+  person's own echoes and shadow. A changed day redraws the carrier phases of the static
+  multipath, which a magnitude input learns as part of every position; the residual does not
+  carry them (issue 12, bench/compare_background_subtraction.py). It needs each report's
+  FP_INDEX and a background: the training day's is in ``model.json``, the gateway swaps in the
+  one it measures in its own room (`with_background`).
 
 Every constant lives in ``model.json`` (``PreprocessingInfo``), so the gateway rebuilds the exact
 transform with ``CirPreprocessor.from_model_info(info)``.
@@ -41,12 +49,16 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from models.background import align_reports, check_background, residual_magnitude
+
 if TYPE_CHECKING:  # model_dir imports nothing from here; the import is only for type checkers
     from models.model_dir import ModelInfo, PreprocessingInfo
 
 WINDOW_TAPS = 90
 PREPROCESSING_KIND = "magnitude_global_max"  # the default, and the kind of every older model
-PREPROCESSING_KINDS = ("magnitude_global_max", "link_energy")
+COMPLEX_RESIDUAL = "complex_residual"
+PREPROCESSING_KINDS = ("magnitude_global_max", "link_energy", COMPLEX_RESIDUAL)
+BACKGROUND_DECIMALS = 7  # a background is kept to what model.json stores, so training and serving subtract the same
 
 
 def link_unit_energy(magnitude: np.ndarray) -> np.ndarray:
@@ -76,6 +88,9 @@ class CirPreprocessor:
         DW1000 accumulator units; `link_energy`: magnitude over the window's RMS); set by `fit`.
     clip_max : ceiling of the scaled magnitudes.
     fill_profile : (L, window_taps) scaled mean magnitude of each link, used for missing links.
+    background : `complex_residual` only: (L, window_taps) complex, the mean aligned report of the
+        empty room (`models.background.empty_room_background`), in the model's link order.
+    first_path_tap : `complex_residual` only: the window tap the first path is aligned onto.
     """
 
     def __init__(
@@ -87,6 +102,8 @@ class CirPreprocessor:
         scale: float | None = None,
         clip_max: float = 1.0,
         fill_profile: np.ndarray | None = None,
+        background: np.ndarray | None = None,
+        first_path_tap: int | None = None,
     ) -> None:
         self.links = [str(link) for link in links]
         if not self.links:
@@ -108,12 +125,46 @@ class CirPreprocessor:
             expected = (len(self.links), self.window_taps)
             if self.fill_profile.shape != expected:
                 raise PreprocessingError(f"fill_profile must have shape {expected}, got {self.fill_profile.shape}")
+        self.background: np.ndarray | None = None
+        self.first_path_tap: int | None = None
+        if kind == COMPLEX_RESIDUAL:
+            if background is None or first_path_tap is None:
+                raise PreprocessingError("the complex_residual preprocessing needs an empty-room background and the "
+                                         "first-path tap (pcc train --empty-room)")
+            if not 0 <= int(first_path_tap) < self.window_taps:
+                raise PreprocessingError(f"first_path_tap {first_path_tap} is outside the {self.window_taps}-tap window")
+            try:
+                bg = check_background(background, (len(self.links), self.window_taps))
+            except ValueError as exc:
+                raise PreprocessingError(str(exc)) from None
+            self.background = np.round(bg, BACKGROUND_DECIMALS)
+            self.first_path_tap = int(first_path_tap)
+
+    @property
+    def needs_fp_index(self) -> bool:
+        """True when `transform` needs each report's FP_INDEX (`fp_index`, same shape as the mask)."""
+        return self.kind == COMPLEX_RESIDUAL
+
+    def with_background(self, background: np.ndarray) -> CirPreprocessor:
+        """The same preprocessing with another room's empty-room background (model's link order):
+        the gateway's own room, or `pcc evaluate --empty-room`. PreprocessingError if unusable."""
+        if self.kind != COMPLEX_RESIDUAL:
+            raise PreprocessingError(f"the {self.kind} preprocessing subtracts no background")
+        return CirPreprocessor(links=self.links, window_taps=self.window_taps, kind=self.kind, scale=self.scale,
+                               clip_max=self.clip_max, fill_profile=self.fill_profile, background=background,
+                               first_path_tap=self.first_path_tap)
 
     # ----- construction from / to model.json -------------------------------------------------
     @classmethod
     def from_model_info(cls, info: ModelInfo) -> CirPreprocessor:
         """Rebuild the training-time preprocessing from a loaded `model.json`."""
         p = info.preprocessing
+        background = None
+        if p.background is not None:
+            parts = np.asarray(p.background, dtype=np.float64)  # (L, taps, 2): real and imaginary parts
+            if parts.ndim != 3 or parts.shape[-1] != 2:
+                raise PreprocessingError(f"preprocessing.background must be (links, taps, 2) [re, im], got {parts.shape}")
+            background = parts[..., 0] + 1j * parts[..., 1]
         return cls(
             links=info.links,
             window_taps=info.window_taps,
@@ -121,6 +172,8 @@ class CirPreprocessor:
             scale=p.scale,
             clip_max=p.clip_max,
             fill_profile=np.asarray(p.fill_profile, dtype=np.float32),
+            background=background,
+            first_path_tap=p.first_path_tap,
         )
 
     def to_info(self) -> PreprocessingInfo:
@@ -128,20 +181,26 @@ class CirPreprocessor:
 
         if self.scale is None:
             raise PreprocessingError("the preprocessor has not been fitted: call fit() on the training CIR first")
+        bg = self.background
         return PreprocessingInfo(
             kind=self.kind,
             scale=self.scale,
             clip_max=self.clip_max,
             fill_profile=np.round(self.fill_profile.astype(np.float64), 6).tolist(),
+            background=None if bg is None else np.stack([bg.real, bg.imag], axis=-1).tolist(),
+            first_path_tap=self.first_path_tap,
         )
 
     # ----- fitting ---------------------------------------------------------------------------
-    def fit(self, cir: np.ndarray, mask: np.ndarray | None = None, *, input_links: Sequence[str] | None = None) -> CirPreprocessor:
+    def fit(self, cir: np.ndarray, mask: np.ndarray | None = None, *, input_links: Sequence[str] | None = None,
+            fp_index: np.ndarray | None = None) -> CirPreprocessor:
         """Take the scale (and the missing-link fill) from training CIR; returns self."""
-        return self.fit_magnitudes(self._raw_magnitude(cir, input_links), mask=self._select_mask(mask, cir, input_links))
+        return self.fit_magnitudes(self._raw_magnitude(cir, input_links, fp_index),
+                                   mask=self._select_mask(mask, cir, input_links))
 
     def fit_magnitudes(self, magnitude: np.ndarray, mask: np.ndarray | None = None) -> CirPreprocessor:
-        """`fit` from unscaled magnitudes (N, L, taps) already in the model's link order."""
+        """`fit` from unscaled magnitudes (N, L, taps) already in the model's link order
+        (`input_magnitude`'s)."""
         return self.fit_chunks([(magnitude, mask)])
 
     def fit_chunks(self, chunks: Iterable[tuple[np.ndarray, np.ndarray | None]]) -> CirPreprocessor:
@@ -176,22 +235,24 @@ class CirPreprocessor:
         mask: np.ndarray | None = None,
         *,
         input_links: Sequence[str] | None = None,
+        fp_index: np.ndarray | None = None,
     ) -> np.ndarray:
         """Complex CIR -> network input, float32 of shape (N, L, taps) (or (L, taps) for one frame).
 
         `input_links` names the links of `cir`'s axis 1 when they differ from the model's (a
         model trained on a subset, served by a full mesh): the model's links are picked out of it
-        in the model's order. `mask` (N, L) or (L,), True for a fresh report, is in `cir`'s link
-        order.
+        in the model's order. `mask` (N, L) or (L,), True for a fresh report, and `fp_index` (the
+        same shape: each report's FP_INDEX, needed by `complex_residual`) are in `cir`'s link order.
         """
         single = np.ndim(cir) == 2
-        magnitude = self._raw_magnitude(cir, input_links)
+        magnitude = self._raw_magnitude(cir, input_links, fp_index)
         sel_mask = self._select_mask(mask, cir, input_links)
         out = self.transform_magnitudes(magnitude, sel_mask)
         return out[0] if single else out
 
     def transform_magnitudes(self, magnitude: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
-        """Unscaled magnitudes (N, L, taps) in the model's link order -> network input."""
+        """Unscaled magnitudes (N, L, taps) in the model's link order (`input_magnitude`'s) ->
+        network input."""
         if self.scale is None:
             raise PreprocessingError("the preprocessor has not been fitted: call fit() on the training CIR first")
         magnitude = np.asarray(magnitude, dtype=np.float32)
@@ -209,8 +270,23 @@ class CirPreprocessor:
         return FramePreprocessor(self, input_links)
 
     # ----- helpers ---------------------------------------------------------------------------
+    def input_magnitude(self, cir: np.ndarray, fp_index: np.ndarray | None = None) -> np.ndarray:
+        """(N, L, taps) complex CIR of the model's links -> the unscaled magnitudes the kind scales:
+        |cir|, or for `complex_residual` |aligned - background| (which needs `fp_index` (N, L))."""
+        if self.kind != COMPLEX_RESIDUAL:
+            return np.abs(cir).astype(np.float32, copy=False)
+        if fp_index is None:
+            raise PreprocessingError("the complex_residual preprocessing needs each report's FP_INDEX (the recording's "
+                                     "`fp_index` or `diag_fp_index`)")
+        fp_index = np.asarray(fp_index)
+        if fp_index.shape != np.shape(cir)[:-1]:
+            raise PreprocessingError(f"fp_index has shape {fp_index.shape}, the CIR {np.shape(cir)}: one per report")
+        with np.errstate(invalid="ignore"):  # a NaN report stays NaN: a missing link, filled later
+            return residual_magnitude(align_reports(cir, fp_index, self.first_path_tap), self.background)
+
     def _levelled(self, magnitude: np.ndarray) -> np.ndarray:
-        """The kind's level handling, before the global scale: none, or each link's RMS divided out."""
+        """The kind's level handling, before the global scale: none, or each link's RMS divided out
+        (`complex_residual`'s aligned reports are at unit energy already)."""
         if self.kind == "link_energy":
             return link_unit_energy(magnitude) * np.float32(np.sqrt(self.window_taps))
         return magnitude
@@ -223,10 +299,12 @@ class CirPreprocessor:
             raise PreprocessingError(f"the input lacks the model's links {missing}; it has {list(input_links)}")
         return np.array([position[link] for link in self.links], dtype=np.intp)
 
-    def _raw_magnitude(self, cir: np.ndarray, input_links: Sequence[str] | None) -> np.ndarray:
+    def _raw_magnitude(self, cir: np.ndarray, input_links: Sequence[str] | None,
+                       fp_index: np.ndarray | None = None) -> np.ndarray:
         cir = np.asarray(cir)
         if cir.ndim == 2:
             cir = cir[None]
+            fp_index = None if fp_index is None else np.asarray(fp_index)[None]
         if cir.ndim != 3:
             raise PreprocessingError(f"CIR must have shape (N, L, {self.window_taps}) or (L, {self.window_taps}), got {np.shape(cir)}")
         if cir.shape[2] != self.window_taps:
@@ -234,10 +312,12 @@ class CirPreprocessor:
         if input_links is not None:
             if len(input_links) != cir.shape[1]:
                 raise PreprocessingError(f"input_links names {len(input_links)} links but the CIR has {cir.shape[1]}")
-            cir = cir[:, self.link_indices(input_links)]
+            index = self.link_indices(input_links)
+            cir = cir[:, index]
+            fp_index = None if fp_index is None else np.asarray(fp_index)[:, index]
         elif cir.shape[1] != len(self.links):
             raise PreprocessingError(f"CIR has {cir.shape[1]} links but the model expects {len(self.links)} ({self.links})")
-        return np.abs(cir).astype(np.float32, copy=False)
+        return self.input_magnitude(cir, fp_index)
 
     def _select_mask(self, mask: np.ndarray | None, cir: np.ndarray, input_links: Sequence[str] | None) -> np.ndarray | None:
         if mask is None:
@@ -287,8 +367,8 @@ class FramePreprocessor:
         self._scale = np.float32(preprocessor.scale)
         self._clip_max = np.float32(preprocessor.clip_max)
 
-    def __call__(self, cir: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
-        """(L_in, taps) complex CIR, (L_in,) mask -> (1, L_model, taps) float32 network input."""
+    def __call__(self, cir: np.ndarray, mask: np.ndarray | None = None, fp_index: np.ndarray | None = None) -> np.ndarray:
+        """(L_in, taps) complex CIR, (L_in,) mask and FP_INDEX -> (1, L_model, taps) float32 network input."""
         pre = self.preprocessor
         if cir.shape != (len(self.input_links), pre.window_taps):
             raise PreprocessingError(f"a frame must have shape ({len(self.input_links)}, {pre.window_taps}) "
@@ -296,13 +376,17 @@ class FramePreprocessor:
         if self.index is not None:
             cir = cir[self.index]
             mask = None if mask is None else mask[self.index]
-        magnitude = np.abs(cir[None])
+            fp_index = None if fp_index is None else fp_index[self.index]
+        if pre.kind == COMPLEX_RESIDUAL:
+            magnitude = pre.input_magnitude(cir[None], None if fp_index is None else np.asarray(fp_index)[None])
+        else:
+            magnitude = np.abs(cir[None])
         if magnitude.dtype != np.float32:
             magnitude = magnitude.astype(np.float32)
         # magnitudes are >= 0, so their sum is finite exactly when every tap is (or the sum overflows,
         # which the general path handles too)
         if math.isfinite(float(magnitude.sum())) and (mask is None or np.count_nonzero(mask) == mask.size):
-            if pre.kind != PREPROCESSING_KIND:
+            if pre.kind == "link_energy":
                 magnitude = pre._levelled(magnitude)
             np.divide(magnitude, self._scale, out=magnitude)
             return np.minimum(magnitude, self._clip_max, out=magnitude)

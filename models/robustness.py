@@ -11,7 +11,9 @@ ONNX and the preprocessing rebuilt from `model.json`):
   walker (`others=1`); `session` a whole drawn day (everything at once).
 * `refit_scores(model, recording, ks)`: MAE and CE90 with the model's own transform, and after an
   affine refit on k reference points of the recording itself (what `POST /calibrate` with k
-  new points does in the gateway): how many points bring the error back.
+  new points does in the gateway): how many points bring the error back. A `complex_residual`
+  model subtracts the test room's own empty room (`empty_room`, from `simulate_empty_room`), as
+  the gateway does once it has captured or learnt it.
 * `pdr_validation_loss(model, recording)`: the Siamese loss of the chart against the PDR
   distances of a recording of the TRAINING person (cir, t and velocity only; `position` is never
   read). With a second day of the training walker wearing the foot IMU, this is how a user
@@ -25,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from models import affine, metrics
-from models.data import prepare
+from models.data import background_from_recording, prepare
 from models.distances import DEFAULT_BETA_TAU_S, DEFAULT_WINDOW_S, PairSampler
 from models.evaluate import run_onnx
 from models.model_dir import load_model_dir
@@ -80,17 +82,41 @@ def simulate_change(out: Path, kind: str | None, person: str, minutes: float, se
     return out
 
 
-def _chart(model_dir: str | Path, data_path: str | Path, *, with_position: bool):
+def simulate_empty_room(out: Path, kind: str | None, *, session: int = 0, minutes: float = 1.0, seed: int = 100) -> Path:
+    """The test room of `kind` (or the reference room in `session`) with nobody in it: what the
+    gateway captures there (cached). The `person` kind's empty room has no walker at all."""
+    from pcc.dataset import write_recording
+    from simulator.recording import simulate_recording
+
+    out = Path(out)
+    if out.exists() and out.stat().st_size > 0:
+        return out
+    scen = "office"
+    if kind is not None:
+        scen, session, _ = change_scenario(kind)
+    rec = simulate_recording(scen, "none", minutes, seed, pdr=False, session=session, others=0)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    write_recording(out, rec)
+    return out
+
+
+def _chart(model_dir: str | Path, data_path: str | Path, *, with_position: bool, empty_room: str | Path | None = None):
     model = load_model_dir(model_dir)
-    data = prepare(data_path, model.info.links, preprocessor=CirPreprocessor.from_model_info(model.info), with_position=with_position)
+    pre = CirPreprocessor.from_model_info(model.info)
+    background = None
+    if empty_room is not None and pre.needs_fp_index:
+        background, _ = background_from_recording(empty_room, model.info.links)
+    data = prepare(data_path, model.info.links, preprocessor=pre, background=background, with_position=with_position)
     return model, data, run_onnx(model, data.x)
 
 
-def refit_scores(model_dir: str | Path, data_path: str | Path, ks=REFIT_POINTS) -> dict[str, dict[str, float]]:
+def refit_scores(model_dir: str | Path, data_path: str | Path, ks=REFIT_POINTS, *,
+                 empty_room: str | Path | None = None) -> dict[str, dict[str, float]]:
     """{"model": {mae_m, ce90_m}, "k=3": {...}, ...}: the model's transform, then affine refits on
     k reference points (each +-0.25 s, spread over the recording as surveyed points would be),
-    scored on every frame of the recording."""
-    model, data, chart = _chart(model_dir, data_path, with_position=True)
+    scored on every frame of the recording. `empty_room`: the test room empty, whose background a
+    complex_residual model subtracts instead of its training day's (ignored by other kinds)."""
+    model, data, chart = _chart(model_dir, data_path, with_position=True, empty_room=empty_room)
     if data.position is None or model.info.transform is None:
         raise UserError(f"{data_path} needs `position` and {model_dir} a transform to be scored")
     position = data.position.astype(np.float64)
@@ -110,10 +136,12 @@ def refit_scores(model_dir: str | Path, data_path: str | Path, ks=REFIT_POINTS) 
 
 
 def pdr_validation_loss(model_dir: str | Path, data_path: str | Path, *, pairs: int = 8192, seed: int = 1,
-                        window_s: float = DEFAULT_WINDOW_S, beta_tau_s: float = DEFAULT_BETA_TAU_S) -> float:
+                        window_s: float = DEFAULT_WINDOW_S, beta_tau_s: float = DEFAULT_BETA_TAU_S,
+                        empty_room: str | Path | None = None) -> float:
     """The training loss, beta * (|f(x_n) - f(x_k)| - d_PDR(n, k))^2 averaged over seeded pairs, of
-    the served chart on a recording with `velocity`; reads cir, t and velocity, never `position`."""
-    _, data, chart = _chart(model_dir, data_path, with_position=False)
+    the served chart on a recording with `velocity`; reads cir, t and velocity, never `position`
+    (`empty_room` as `refit_scores`: the recording's room, empty, label-free too)."""
+    _, data, chart = _chart(model_dir, data_path, with_position=False, empty_room=empty_room)
     if data.velocity is None:
         raise UserError(f"{data_path} has no `velocity`: the PDR validation loss needs the walker's foot PDR")
     batch = PairSampler(data.t, data.velocity, window_s=window_s, beta_tau_s=beta_tau_s, seed=seed).batch(pairs)

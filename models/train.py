@@ -30,7 +30,7 @@ from tqdm import tqdm
 
 from models import affine, metrics
 from models.augment import Augmenter
-from models.data import Prepared, prepare, read_rows
+from models.data import Prepared, background_from_recording, prepare, read_rows
 from models.distances import DEFAULT_BETA_TAU_S, DistanceError, PairSampler
 from models.environment import input_stats_of_recording
 from models.export import export_onnx
@@ -45,7 +45,7 @@ from models.model_dir import (
     save_model_info,
 )
 from models.networks import build_network, count_parameters
-from models.preprocessing import PREPROCESSING_KIND
+from models.preprocessing import COMPLEX_RESIDUAL, PREPROCESSING_KIND
 from pcc.dataset import read_meta
 from pcc.errors import UserError
 
@@ -77,6 +77,7 @@ class TrainConfig:
     progress: bool = True
     normalise: str = PREPROCESSING_KIND  # models.preprocessing kind
     augment: tuple[str, ...] = ()  # models.augment kinds, applied to training batches only
+    empty_room: Path | None = None  # complex_residual: an empty-room recording of the training room
 
 
 @dataclass
@@ -193,7 +194,17 @@ def train(cfg: TrainConfig) -> TrainResult:
 
     meta = read_meta(cfg.data)
     links = resolve_links(cfg.links, meta.links, meta.nodes)
-    data = prepare(cfg.data, links, kind=cfg.normalise, with_position=cfg.method == "fp")  # pcc: label-free, see below
+    background = None
+    if cfg.empty_room is not None:
+        background, empty_first_tap = background_from_recording(cfg.empty_room, links)
+        if empty_first_tap != meta.first_path_tap:
+            raise UserError(f"--empty-room {cfg.empty_room} aligns its windows on tap {empty_first_tap}, the training "
+                            f"recording on tap {meta.first_path_tap}: record both with the same mesh settings")
+    elif cfg.normalise == COMPLEX_RESIDUAL:
+        raise UserError("--normalise complex_residual needs --empty-room FILE.h5: a recording of the training room "
+                        "with nobody in it (pcc record, or pcc simulate --person none)")
+    data = prepare(cfg.data, links, kind=cfg.normalise, background=background,
+                   with_position=cfg.method == "fp")  # pcc: label-free, see below
     augment = Augmenter(cfg.augment, seed=cfg.seed) if cfg.augment else None
     _check_inputs(cfg, data)
     n_total = len(data)

@@ -136,6 +136,19 @@ class EpochRecorder:
         self.close()
 
 
+def recording_diag(extras: dict) -> dict[str, np.ndarray]:
+    """The per-report diagnostics of a recording: `pcc record`'s `diag_<name>`, else the same
+    field as the simulator writes it (`fp_index`, `rxpacc`, `std_noise`), so a simulated
+    recording replays with the FP_INDEX the complex_residual preprocessing needs."""
+    diag = {}
+    for name in DIAG_FIELDS:
+        for key in (f"diag_{name}", name):
+            if key in extras and np.ndim(extras[key]) == 2:
+                diag[name] = extras[key]
+                break
+    return diag
+
+
 def replay_epochs(path: str | Path) -> Iterator[Epoch]:
     """The epochs of a recording, rebuilt through the ring buffer as the live run built them.
 
@@ -143,7 +156,7 @@ def replay_epochs(path: str | Path) -> Iterator[Epoch]:
     `pcc record` file); a simulated recording replays with every link fresh.
     """
     rec = read_recording(path)
-    diag = {name: rec.extras[f"diag_{name}"] for name in DIAG_FIELDS if f"diag_{name}" in rec.extras}
+    diag = recording_diag(rec.extras)
     hold = rec.meta.extra.get("hold_frames", 3)
     yield from epochs_from_recording(
         rec.cir,

@@ -29,6 +29,7 @@ import orjson
 from gateway.contract import Epoch, EpochSource, EventCallback
 from gateway.service.bus import Bus
 from gateway.service.calibrator import Calibrator
+from gateway.service.chart_background import ChartBackground
 from gateway.service.db import Store
 from gateway.service.health import (
     ActiveTransform,
@@ -103,9 +104,13 @@ class Gateway:
         )
         self.worker: InferenceWorker | None = None
         self.presence_ignore_areas = ignore_areas_for(settings)  # read once: GET /mesh serves them too
+        chart_background = ChartBackground(
+            n_links=len(mesh.links), n_taps=mesh.window_taps, rate_hz=rate_hz,
+            first_path_tap=mesh.first_path_tap if mesh.first_path_tap is not None else 5,
+            path=settings.data_dir / "empty_room_complex.npz" if settings.keep_background else None)
         self.room = RoomMonitor(n_links=len(mesh.links), n_taps=mesh.window_taps, rate_hz=rate_hz,
                                 background_path=settings.data_dir / "empty_room.npz" if settings.keep_background else None,
-                                ignore=ignored_taps(self.presence_ignore_areas, mesh))
+                                ignore=ignored_taps(self.presence_ignore_areas, mesh), chart_background=chart_background)
         # built at start, once the database is open
         self.calibrator: Calibrator | None = None
         self.models: ModelManager | None = None
@@ -215,6 +220,14 @@ class Gateway:
         self.estimator.set_transform(transform)
         stats = model.info.input_stats
         self.room.set_model_room(InputStats.from_info(stats) if stats is not None else None)
+        self.room.chart_background_wanted = model.needs_fp_index
+        self._room_background_to(model)
+
+    def _room_background_to(self, model: LoadedModel) -> None:
+        """Give a complex_residual model the room's empty-room background when it has a newer one."""
+        bg = self.room.chart_background
+        if model.needs_fp_index and bg is not None and bg.background is not None and bg.version != model.background_version:
+            model.use_room_background(bg.background, bg.source, bg.version)
 
     # ----- the hot path --------------------------------------------------------------------
     def on_epoch(self, epoch: Epoch) -> None:
@@ -229,6 +242,7 @@ class Gateway:
             return
         n_fresh = model.n_fresh(epoch.link_mask)
         presence = self.room.update(epoch) if self.settings.presence_detection else ALWAYS_PRESENT
+        self._room_background_to(model)  # from the next epoch on
         # no empty room known yet: the statistic measures against nothing, so none is reported
         score = None if (not self.settings.presence_detection or self.room.detector.learning) else presence.score
         if presence.present:

@@ -123,21 +123,44 @@ class LoadedModel:
         self.frame_preprocessor = self.preprocessor.for_frames(self.mesh_links)
         self.mesh_index = self.preprocessor.link_indices(self.mesh_links)  # the model's links in the mesh's order
         self._all_mesh_links = bool(np.array_equal(self.mesh_index, np.arange(len(self.mesh_links))))
+        self.needs_fp_index = self.preprocessor.needs_fp_index
+        # complex_residual: whose empty room is subtracted, "model" (the training day) until the room's is known
+        self.background_source: str | None = "model" if self.needs_fp_index else None
+        self.background_version = 0
+
+    def use_room_background(self, background: np.ndarray, source: str, version: int) -> None:
+        """Subtract this room's (L_mesh, taps) empty-room background from now on (complex_residual
+        models; others ignore it). One attribute is replaced, so the worker sees the old or the new."""
+        if not self.needs_fp_index:
+            return
+        pre = self.preprocessor.with_background(np.asarray(background)[self.mesh_index])
+        self.frame_preprocessor = pre.for_frames(self.mesh_links)
+        self.background_source, self.background_version = source, version
 
     def n_fresh(self, link_mask: np.ndarray) -> int:
         """How many of the model's links are fresh in this epoch."""
         return int(np.count_nonzero(link_mask if self._all_mesh_links else link_mask[self.mesh_index]))
 
-    def tensor(self, cir: np.ndarray, link_mask: np.ndarray | None) -> np.ndarray:
-        """The network input for one epoch: (1, L_model, taps) float32 (the trainer's preprocessing)."""
-        return self.frame_preprocessor(cir, link_mask)
+    def tensor(self, cir: np.ndarray, link_mask: np.ndarray | None, fp_index: np.ndarray | None = None) -> np.ndarray:
+        """The network input for one epoch: (1, L_model, taps) float32 (the trainer's preprocessing);
+        `fp_index` (L_mesh,): each report's FP_INDEX, which complex_residual models need."""
+        return self.frame_preprocessor(cir, link_mask, fp_index)
 
     def run_tensor(self, x: np.ndarray) -> np.ndarray:
         return self.session.run([self.output_name], {self.input_name: x})[0]
 
-    def chart(self, cir: np.ndarray, link_mask: np.ndarray | None) -> np.ndarray:
+    def chart(self, cir: np.ndarray, link_mask: np.ndarray | None, fp_index: np.ndarray | None = None) -> np.ndarray:
         """Chart coordinates (2,) float64 of one epoch."""
-        return np.asarray(self.run_tensor(self.tensor(cir, link_mask))[0], dtype=np.float64)
+        return np.asarray(self.run_tensor(self.tensor(cir, link_mask, fp_index))[0], dtype=np.float64)
+
+    def epoch_tensor(self, epoch: Epoch) -> np.ndarray:
+        """`tensor` of an epoch: its usable links (fresh, or held by the missing-link policy; the
+        preprocessing fills the rest) and, where the model needs it, each report's FP_INDEX."""
+        return self.tensor(epoch.cir, epoch.usable_mask, epoch.diag["fp_index"] if self.needs_fp_index else None)
+
+    def epoch_chart(self, epoch: Epoch) -> np.ndarray:
+        """Chart coordinates (2,) float64 of an epoch (`epoch_tensor`)."""
+        return np.asarray(self.run_tensor(self.epoch_tensor(epoch))[0], dtype=np.float64)
 
     def describe(self) -> dict:
         training = self.info.training
@@ -152,6 +175,8 @@ class LoadedModel:
             "precision": self.info.precision,
             "quantized_from": self.info.quantization.source_model if self.info.quantization else None,
             "has_transform": self.info.transform is not None,
+            "preprocessing": self.info.preprocessing.kind,
+            "background": self.background_source,
             "warmup_ms": round(self.warmup_ms, 3),
             "run_ms": round(self.run_ms, 4),
             "loaded_t": self.loaded_t,
@@ -338,8 +363,7 @@ class InferenceWorker:
         try:
             t_start = time.monotonic()
             model = self._model
-            # usable_mask: fresh or held by the missing-link policy; the preprocessing fills the rest
-            chart = model.chart(epoch.cir, epoch.usable_mask)
+            chart = model.epoch_chart(epoch)
             t_done = time.monotonic()
             self.stats.processed += 1
             for values, ms in ((self.stats.latency_ms, (t_done - epoch.t_last_report_monotonic) * 1e3),

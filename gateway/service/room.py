@@ -4,7 +4,8 @@ One `RoomMonitor` per gateway, fed every epoch in the inference thread: the leve
 magnitudes are computed once and go to the occupancy detector (`models.presence`) and to a slow
 running mean compared with the model's training room (`models.environment`). The empty-room
 background is kept in the data directory, so a restart does not forget it; `capture_background`
-measures it on purpose while the installer keeps the room empty.
+measures it on purpose while the installer keeps the room empty. A `complex_residual` chart's
+empty room (`gateway.service.chart_background`) is captured and learnt from the same frames.
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from gateway.contract import Epoch
+from gateway.service.chart_background import ChartBackground
 from models.environment import ENVIRONMENT_WARNING_SCORE, InputStats
 from models.presence import (
     Background,
@@ -78,9 +80,13 @@ def ignored_taps(areas: list, mesh) -> np.ndarray | None:
 
 class RoomMonitor:
     def __init__(self, *, n_links: int, n_taps: int, rate_hz: float, background_path: Path | None,
-                 settings: PresenceSettings | None = None, ignore: np.ndarray | None = None) -> None:
-        """`ignore` (L, T) bool: taps left out of the presence score (`ignored_taps`)."""
+                 settings: PresenceSettings | None = None, ignore: np.ndarray | None = None,
+                 chart_background: ChartBackground | None = None) -> None:
+        """`ignore` (L, T) bool: taps left out of the presence score (`ignored_taps`);
+        `chart_background`: the complex empty room, fed while `chart_background_wanted`."""
         self.rate_hz = rate_hz
+        self.chart_background = chart_background
+        self.chart_background_wanted = False  # set while a complex_residual model serves
         self.background_path = background_path
         background = None
         if background_path is not None and background_path.is_file():
@@ -120,6 +126,9 @@ class RoomMonitor:
             state = PresenceState(False, 0.0, False)
         else:
             state = self.detector.update_magnitudes(mag, epoch.usable_mask)
+        chart_bg = self.chart_background
+        if chart_bg is not None and self.chart_background_wanted:
+            chart_bg.update(epoch, empty=not (state.present or self.detector.learning))
         if self._pending_change:  # the operator's word, reported with the next superframe
             self._pending_change = False
             state = PresenceState(state.present, state.score, True)
@@ -145,6 +154,8 @@ class RoomMonitor:
             self._capture_frames = []
             self._capture_needed = max(self.detector.settings.window_frames + 2, round(seconds * self.rate_hz))
             self._capture_done = threading.Event()
+            if self.chart_background is not None and self.chart_background_wanted:
+                self.chart_background.start_capture()
             return self._capture_done
 
     def _finish_capture(self) -> None:
@@ -156,6 +167,8 @@ class RoomMonitor:
         background = Background(mean=m.mean(axis=0).astype(np.float32), var=np.maximum(m.var(axis=0), 1e-8).astype(np.float32))
         self.detector.set_background(background)
         self.detector.present = False
+        if self.chart_background is not None:
+            self.chart_background.finish_capture()
         if self.background_path is not None:
             try:
                 self.background_path.parent.mkdir(parents=True, exist_ok=True)
@@ -196,4 +209,6 @@ class RoomMonitor:
             "background": "capturing" if self.capturing else ("learning" if d.learning else "known"),
             "rebaselines": d.rebaselines,
             "ignored_taps": 0 if d.background.nuisance is None else int(d.background.nuisance.sum()),
+            "chart_background": (self.chart_background.describe()
+                                 if self.chart_background is not None and self.chart_background_wanted else None),
         }

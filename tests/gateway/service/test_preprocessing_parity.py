@@ -12,8 +12,8 @@ import pytest
 
 from gateway.replay_cli import recording_epochs
 from gateway.service.inference import MeshSpec, load_model
-from models.data import prepare
-from models.preprocessing import PREPROCESSING_KINDS
+from models.data import background_from_recording, prepare
+from models.preprocessing import COMPLEX_RESIDUAL, PREPROCESSING_KINDS
 from pcc.dataset import write_recording
 from tests.support.gateway import make_model_dir
 
@@ -33,7 +33,9 @@ def recording(tmp_path_factory):
 def test_gateway_and_trainer_tensors_agree(recording, tmp_path, links, kind):
     path, rec = recording
     model_links = links or rec.meta.links
-    trained = prepare(path, model_links, kind=kind)  # the trainer fits the preprocessing on this recording
+    # complex_residual subtracts an empty room: any background serves to compare the two sides
+    background = background_from_recording(path, model_links)[0] if kind == COMPLEX_RESIDUAL else None
+    trained = prepare(path, model_links, kind=kind, background=background)  # the trainer fits it on this recording
     model_dir = make_model_dir(tmp_path / "m", links=model_links, first_path_tap=rec.meta.first_path_tap)
     # give the model the trainer's constants, as `pcc train` would write them
     from models.model_dir import load_model_dir, save_model_info
@@ -49,7 +51,7 @@ def test_gateway_and_trainer_tensors_agree(recording, tmp_path, links, kind):
     sel = [rec.meta.links.index(link) for link in model_links]
     n_complete = n_held = 0
     for epoch in recording_epochs(path):
-        x = model.tensor(epoch.cir, epoch.usable_mask)[0]
+        x = model.epoch_tensor(epoch)[0]
         i = epoch.seq
         if lost is None or not lost[i, sel].any():
             # float16 storage on the trainer's side: agreement to its rounding (2^-11 relative)

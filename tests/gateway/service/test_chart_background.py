@@ -1,0 +1,90 @@
+"""The gateway's own empty room for complex_residual charts: learnt only from frames that were
+surely empty, captured on the operator's word, kept across restarts."""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from gateway.service.chart_background import BLOCK_S, MIN_LEARNT_S, ChartBackground
+from models.background import align_reports
+
+RATE_HZ = 40.0
+L, T, FIRST = 14, 90, 5
+rng = np.random.default_rng(3)
+ROOM = (rng.normal(size=(L, T)) + 1j * rng.normal(size=(L, T))) * np.exp(-np.arange(T) / 30.0)
+PERSON = np.zeros((L, T), complex)
+PERSON[:, 30:40] = 2.0  # an echo the empty room does not have
+
+
+def frame(person: bool = False, noise: float = 0.01) -> SimpleNamespace:
+    """One superframe as the ring buffer releases it: a random carrier phase and gain per report,
+    FP_INDEX on a whole tap (so the alignment only turns the phase)."""
+    h = ROOM + (PERSON if person else 0) + noise * (rng.normal(size=(L, T)) + 1j * rng.normal(size=(L, T)))
+    h = h * (rng.uniform(0.5, 2.0, (L, 1)) * np.exp(2j * np.pi * rng.uniform(size=(L, 1))))
+    return SimpleNamespace(cir=h.astype(np.complex64), diag={"fp_index": np.full(L, 64 * 700, np.uint16)},
+                           link_mask=np.ones(L, bool))
+
+
+EXPECTED = align_reports(ROOM, np.full(L, 64 * 700), FIRST)
+PERSON_SHIFT = np.abs(align_reports(ROOM + PERSON, np.full(L, 64 * 700), FIRST) - EXPECTED).max()
+
+
+def feed(bg: ChartBackground, seconds: float, *, person: bool = False, empty: bool = True) -> None:
+    for _ in range(round(seconds * RATE_HZ)):
+        bg.update(frame(person), empty=empty)
+
+
+def tracker(path=None) -> ChartBackground:
+    return ChartBackground(n_links=L, n_taps=T, first_path_tap=FIRST, rate_hz=RATE_HZ, path=path)
+
+
+def test_learnt_once_enough_empty_seconds_have_been_confirmed():
+    bg = tracker()
+    feed(bg, MIN_LEARNT_S)  # its last block still waits for the next one
+    assert bg.source is None and bg.background is None
+    feed(bg, 2 * BLOCK_S)
+    assert bg.source == "learnt" and bg.version >= 1
+    np.testing.assert_allclose(bg.background, EXPECTED, atol=0.01)
+
+
+def test_frames_just_before_an_entry_and_just_after_an_exit_never_join():
+    bg = tracker()
+    feed(bg, MIN_LEARNT_S + 4 * BLOCK_S)
+    assert bg.source == "learnt"
+    # presence says "empty" a little late: a whole block with the person in it, then "present"
+    feed(bg, BLOCK_S, person=True, empty=True)
+    feed(bg, 3.0, person=True, empty=False)
+    # the person leaves; the first block after is the one presence may have called empty too early
+    feed(bg, BLOCK_S, person=True, empty=True)
+    feed(bg, 3 * BLOCK_S)
+    assert np.abs(bg.background - EXPECTED).max() < 0.05 * PERSON_SHIFT
+
+
+def test_a_capture_replaces_the_background_and_is_kept_across_a_restart(tmp_path):
+    path = tmp_path / "empty_room_complex.npz"
+    bg = tracker(path)
+    bg.start_capture()
+    feed(bg, 2.0, empty=False)  # a capture takes every frame: the operator said the room is empty
+    bg.finish_capture()
+    assert bg.source == "captured" and path.is_file()
+    np.testing.assert_allclose(bg.background, EXPECTED, atol=0.01)
+    again = tracker(path)
+    assert again.source == "captured"
+    np.testing.assert_array_equal(again.background, bg.background)
+    # a kept background moves slowly: one learnt block changes it by at most 1/60 of the difference
+    feed(again, 3 * BLOCK_S, person=True)  # a wrong "empty" for long: still only a small step
+    assert np.abs(again.background - bg.background).max() <= 2 * PERSON_SHIFT / 60 + 1e-9
+
+
+@pytest.mark.parametrize("damage", ["garbage", "other_mesh"])
+def test_an_unusable_kept_background_is_ignored(tmp_path, damage):
+    path = tmp_path / "empty_room_complex.npz"
+    if damage == "garbage":
+        path.write_bytes(b"not a numpy file")
+    else:
+        np.savez(path, background=np.zeros((6, T), complex), source="captured", t=0.0, first_path_tap=FIRST)
+    bg = tracker(path)
+    assert bg.source is None and bg.background is None
