@@ -49,12 +49,15 @@ def align_reports(cir: np.ndarray, fp_index: np.ndarray, first_path_tap: int) ->
     n_taps = cir.shape[-1]
     frac_index = np.asarray(fp_index).astype(np.int64) % FP_INDEX_SCALE
     spectrum = np.fft.fft(cir.astype(np.complex128), n=PAD_FACTOR * n_taps, axis=-1)
-    x = np.fft.ifft(spectrum * _ramps(n_taps)[frac_index], axis=-1)[..., :n_taps]
+    spectrum *= _ramps(n_taps)[frac_index]
+    x = np.fft.ifft(spectrum, axis=-1)[..., :n_taps]
+    # one factor per report: the first path's phase turned to zero, and the energy to one
     first = x[..., first_path_tap]
     size = np.abs(first)
-    x /= np.where(size > 0, first / np.where(size > 0, size, 1.0), 1.0)[..., None]
-    energy = np.linalg.norm(x, axis=-1, keepdims=True)
-    return x / np.where(energy > 0, energy, 1.0)
+    energy = np.sqrt(np.add.reduce(x.real * x.real + x.imag * x.imag, axis=-1))
+    turn = np.where(size > 0, first.conj() / np.where(size > 0, size, 1.0), 1.0)
+    x *= (turn / np.where(energy > 0, energy, 1.0))[..., None]
+    return x
 
 
 def empty_room_background(aligned_empty: np.ndarray) -> np.ndarray:

@@ -19,7 +19,8 @@ rng = np.random.default_rng(0)
 cir = (rng.normal(size=(7, len(m.info.links), 90)) * pre.scale * 0.2).astype(np.complex64)
 mask = np.ones((7, len(m.info.links)), bool)
 mask[0, 3] = False
-x = pre.transform(cir, mask)
+fp_index = rng.integers(0, 2**16, size=mask.shape) if pre.needs_fp_index else None  # complex_residual needs it
+x = pre.transform(cir, mask, fp_index=fp_index)
 s = ort.InferenceSession(str(m.onnx_path), providers=["CPUExecutionProvider"])
 chart = s.run([m.info.io.output_name], {{m.info.io.input_name: x}})[0]
 xy = apply(np.array(m.info.transform.matrix), chart)
