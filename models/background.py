@@ -47,7 +47,7 @@ def align_reports(cir: np.ndarray, fp_index: np.ndarray, first_path_tap: int) ->
     docstring): first path moved onto `first_path_tap`, its phase zero, unit energy per link."""
     cir = np.asarray(cir)
     n_taps = cir.shape[-1]
-    frac_index = np.asarray(fp_index).astype(np.int64) % FP_INDEX_SCALE
+    frac_index = np.rint(fp_index).astype(np.int64) % FP_INDEX_SCALE  # the register is an integer (10.6)
     spectrum = np.fft.fft(cir.astype(np.complex128), n=PAD_FACTOR * n_taps, axis=-1)
     spectrum *= _ramps(n_taps)[frac_index]
     x = np.fft.ifft(spectrum, axis=-1)[..., :n_taps]

@@ -23,7 +23,7 @@ def test_a_report_seen_at_any_sub_tap_phase_and_carrier_phase_aligns_to_the_same
     static = np.array([0.0, 7.3, 19.6])  # first path, then two echoes (taps after it)
     gains = np.array([1.0, 0.5 - 0.3j, 0.2 + 0.25j])
     reports, fp_index = [], []
-    for frac in (0.0, 0.2, 0.5, 0.77):
+    for frac in (0.0, 13 / 64, 32 / 64, 49 / 64):  # FP_INDEX has 6 fractional bits
         phase = np.exp(2j * np.pi * rng.random())
         k = np.arange(90)
         window = sum(g * np.exp(-0.5 * ((k - (FIRST + frac + d)) / 1.2) ** 2) for g, d in zip(gains, static, strict=True))
