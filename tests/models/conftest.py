@@ -9,5 +9,12 @@ def synth_train(tmp_path_factory):
 
 
 @pytest.fixture(scope="session")
+def synth_empty(tmp_path_factory):
+    """The synthetic room with nobody in it, and no position or velocity to read."""
+    return make_recording(tmp_path_factory.mktemp("synth") / "empty.h5", seconds=10.0, seed=2, empty=True,
+                          position=False, velocity=False)
+
+
+@pytest.fixture(scope="session")
 def synth_test(tmp_path_factory):
     return make_recording(tmp_path_factory.mktemp("synth") / "test.h5", seconds=30.0, seed=1)

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import h5py
 import numpy as np
+import pytest
 
 from models.model_dir import load_model_dir
 from models.train import TrainConfig, reference_indices, reference_windows, train
@@ -18,9 +19,9 @@ from tests.support.h5reads import record_reads
 REFERENCE_POINTS = 20
 
 
-def _cfg(data, out) -> TrainConfig:
+def _cfg(data, out, **options) -> TrainConfig:
     return TrainConfig(data=data, out=out, epochs=2, width=4, lr=3e-3, seed=0, progress=False,
-                       reference_points=REFERENCE_POINTS, threads=1)
+                       reference_points=REFERENCE_POINTS, threads=1, **options)
 
 
 def _split(cfg: TrainConfig, t: np.ndarray) -> tuple[int, list[slice]]:
@@ -28,8 +29,12 @@ def _split(cfg: TrainConfig, t: np.ndarray) -> tuple[int, list[slice]]:
     return n_train, reference_windows(t, reference_indices(n_train, REFERENCE_POINTS))
 
 
-def test_pcc_training_reads_position_only_at_the_reference_windows_and_the_held_out_split(synth_train, tmp_path):
-    cfg = _cfg(synth_train, tmp_path / "m")
+@pytest.mark.parametrize("recipe", ["plain", "complex_residual"])
+def test_pcc_training_reads_position_only_at_the_reference_windows_and_the_held_out_split(synth_train, synth_empty,
+                                                                                          tmp_path, recipe):
+    # the shipped recipe also reads an empty-room recording, which has no position to read
+    options = {"normalise": "complex_residual", "empty_room": synth_empty} if recipe != "plain" else {}
+    cfg = _cfg(synth_train, tmp_path / "m", **options)
     with record_reads() as reads:
         train(cfg)
     with h5py.File(synth_train) as f:

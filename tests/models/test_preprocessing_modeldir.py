@@ -49,21 +49,42 @@ def test_missing_links_take_the_training_mean_profile_and_links_are_reordered():
         pre.transform(frames, input_links=["0-1", "0-2", "2-3"])
 
 
-@pytest.mark.parametrize("kind", ["magnitude_global_max", "link_energy"])
+def _fp_index(shape, seed=0):
+    return np.random.default_rng(seed).integers(64 * 600, 64 * 700, size=shape).astype(np.uint16)
+
+
+def _complex_residual(cir, **kw) -> CirPreprocessor:
+    """A complex_residual preprocessor whose background is the mean aligned frame of `cir`."""
+    from models.background import align_reports, empty_room_background
+
+    background = empty_room_background(align_reports(cir, _fp_index(cir.shape[:2], seed=9), 5))
+    return CirPreprocessor(links=LINKS, kind="complex_residual", background=background, first_path_tap=5, **kw)
+
+
+def _fitted(kind):
+    cir = _cir(40)
+    if kind == "complex_residual":
+        return _complex_residual(cir).fit(cir, fp_index=_fp_index(cir.shape[:2]))
+    return CirPreprocessor(links=LINKS, kind=kind).fit(cir)
+
+
+@pytest.mark.parametrize("kind", ["magnitude_global_max", "link_energy", "complex_residual"])
 @pytest.mark.parametrize("input_links", [LINKS, ["1-2", "9-9", "0-1", "0-2"]], ids=["same-order", "wider-reordered"])
 def test_the_per_frame_path_gives_the_same_numbers_as_transform(input_links, kind):
-    pre = CirPreprocessor(links=LINKS, kind=kind).fit(_cir(40))
+    pre = _fitted(kind)
     frame = pre.for_frames(input_links)
     frames = _cir(30, n_links=len(input_links), seed=1)
+    fp_index = _fp_index(frames.shape[:2], seed=2) if kind == "complex_residual" else [None] * len(frames)
     frames[3] *= 10  # brighter than training: clipped
     frames[4, 1, 7] = np.nan  # corrupt rows and masked links take the general path
     frames[5, -1, 0] = np.inf
     masks = np.ones((30, len(input_links)), bool)
     masks[6, 0] = masks[7, :] = False
-    for cir, mask in zip(frames, masks, strict=True):
+    for cir, mask, fp in zip(frames, masks, fp_index, strict=True):
         for m in (mask, None):
-            expected = pre.transform(cir[None], None if m is None else m[None], input_links=input_links)
-            got = frame(cir, m)
+            expected = pre.transform(cir[None], None if m is None else m[None], input_links=input_links,
+                                     fp_index=None if fp is None else fp[None])
+            got = frame(cir, m, fp)
             assert got.dtype == np.float32 and got.shape == (1, 3, 90)
             np.testing.assert_array_equal(got, expected)
     with pytest.raises(PreprocessingError, match="must have shape"):
@@ -181,3 +202,36 @@ def test_model_json_without_a_kind_is_the_old_global_max_kind(tmp_path):
     np.testing.assert_allclose(again.transform(cir), np.abs(cir) / np.abs(cir).max(), rtol=1e-6)
     with pytest.raises(PreprocessingError, match="unknown preprocessing kind"):
         CirPreprocessor(links=LINKS, kind="per_frame_max")
+
+
+def test_complex_residual_subtracts_the_room_it_is_given_and_round_trips(tmp_path):
+    """The training day's background travels in model.json; another room's replaces it; the
+    per-report phases (sub-tap and carrier) never reach the input."""
+    cir = _cir(40)
+    fp = _fp_index(cir.shape[:2])
+    pre = _complex_residual(cir).fit(cir, fp_index=fp)
+    x = pre.transform(cir, fp_index=fp)
+    assert x.dtype == np.float32 and x.min() >= 0 and x.max() == pytest.approx(1.0)
+    # a random carrier phase and level per report change nothing
+    turned = cir * (3.0 * np.exp(2j * np.pi * np.random.default_rng(5).random(cir.shape[:2])))[..., None]
+    np.testing.assert_allclose(pre.transform(turned, fp_index=fp), x, atol=1e-5)
+    save_model_info(tmp_path, _info(pre))
+    (tmp_path / "model.onnx").write_bytes(b"placeholder")
+    again = CirPreprocessor.from_model_info(load_model_dir(tmp_path).info)
+    assert again.kind == "complex_residual" and again.first_path_tap == 5
+    np.testing.assert_array_equal(again.background, pre.background)
+    np.testing.assert_array_equal(again.transform(cir, fp_index=fp), x)
+    # another room: the input is measured against its background, not the training day's
+    from models.background import align_reports
+
+    other_room = np.zeros_like(pre.background)  # nothing to take away: the aligned report itself
+    np.testing.assert_allclose(pre.with_background(other_room).transform(cir, fp_index=fp),
+                               np.minimum(np.abs(align_reports(cir, fp, 5)) / pre.scale, 1.0), atol=1e-6)
+    with pytest.raises(PreprocessingError, match="FP_INDEX"):
+        pre.transform(cir)
+    with pytest.raises(PreprocessingError, match="empty-room background"):
+        CirPreprocessor(links=LINKS, kind="complex_residual")
+    with pytest.raises(PreprocessingError, match="no usable report"):
+        pre.with_background(np.full_like(pre.background, np.nan))
+    with pytest.raises(PreprocessingError, match="subtracts no background"):
+        CirPreprocessor(links=LINKS).fit(cir).with_background(other_room)

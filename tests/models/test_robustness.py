@@ -51,3 +51,27 @@ def test_change_scenarios_hold_one_change_each():
         assert {c.kind for c in scen.changes} == {"furniture": {"move"}, "door": {"door"}, "temperature": {"node_gain"}}[kind]
     assert change_scenario("person")[1:] == (0, 1)
     assert change_scenario("session")[1:] == (5, 0)
+
+
+def test_the_complex_residual_recipe_trains_from_an_empty_room_and_is_scored_in_another(synth_train, synth_empty,
+                                                                                      synth_test, tmp_path):
+    """`pcc train --normalise complex_residual --empty-room`: the training room's background lands in
+    model.json; evaluation may subtract another room's instead (`--empty-room`, as the gateway does)."""
+    from models.evaluate import evaluate
+    from pcc.errors import UserError
+
+    out = tmp_path / "cx"
+    train(TrainConfig(data=synth_train, out=out, epochs=2, width=4, lr=3e-3, seed=0, progress=False,
+                      normalise="complex_residual", empty_room=synth_empty))
+    info = load_model_dir(out).info
+    assert info.preprocessing.kind == "complex_residual" and info.preprocessing.first_path_tap == info.first_path_tap
+    assert np.shape(info.preprocessing.background) == (len(info.links), 90, 2)
+    own = evaluate(out, synth_test).summary
+    same = evaluate(out, synth_test, empty_room=synth_empty).summary
+    assert own["mae_m"] == same["mae_m"]  # the training room's empty room is the model's own
+    # a "room" whose empty background is the walk itself: another input, another answer
+    other = evaluate(out, synth_test, empty_room=synth_test).summary
+    assert other["mae_m"] != own["mae_m"]
+    with pytest.raises(UserError, match="--empty-room"):
+        train(TrainConfig(data=synth_train, out=tmp_path / "no", epochs=1, width=4, progress=False,
+                          normalise="complex_residual"))

@@ -41,9 +41,11 @@ def walk(n: int, rate_hz: float, seed: int) -> tuple[np.ndarray, np.ndarray, np.
 
 
 def make_recording(
-    path: Path, *, seconds: float = 60.0, rate_hz: float = 40.0, seed: int = 0, velocity: bool = True, position: bool = True, chunk_frames: int = 4000
+    path: Path, *, seconds: float = 60.0, rate_hz: float = 40.0, seed: int = 0, velocity: bool = True, position: bool = True,
+    chunk_frames: int = 4000, empty: bool = False,
 ) -> Path:
-    """Write the recording chunk by chunk, so long ones (the memory benchmark) never sit in memory."""
+    """Write the recording chunk by chunk, so long ones (the memory benchmark) never sit in memory.
+    `empty`: nobody in the room (no reflected bump; write it without position or velocity)."""
     n = int(seconds * rate_hz)
     rng = np.random.default_rng(seed + 100)
     t, pos, vel = walk(n, rate_hz, seed)
@@ -52,7 +54,9 @@ def make_recording(
     taps = np.arange(90)
     direct = 1000.0 * np.exp(-0.5 * ((taps - FIRST_PATH_TAP) / 1.2) ** 2)
     meta = RecordingMeta(links=LINKS, first_path_tap=FIRST_PATH_TAP, rate_hz=rate_hz, scenario="synthetic", seed=seed, nodes=NODES)
-    with RecordingWriter(path, meta, with_position=position, with_velocity=velocity, chunk_frames=chunk_frames) as writer:
+    extra = {"fp_index": ((len(LINKS),), np.uint16)}  # every window cut on a whole tap: FP_INDEX % 64 == 0
+    with RecordingWriter(path, meta, with_position=position, with_velocity=velocity, chunk_frames=chunk_frames,
+                         extra_datasets=extra) as writer:
         for start in range(0, n, chunk_frames):
             sl = slice(start, min(n, start + chunk_frames))
             p = pos[sl]
@@ -62,11 +66,11 @@ def make_recording(
                 a, b = (xy[int(s)] for s in link.split("-"))
                 excess = np.linalg.norm(p - a, axis=1) + np.linalg.norm(p - b, axis=1) - np.linalg.norm(a - b)
                 delay = FIRST_PATH_TAP + 1.0 + excess / 0.3
-                bump = 400.0 / (1 + excess)[:, None] * np.exp(-0.5 * ((taps[None] - delay[:, None]) / 1.5) ** 2)
+                bump = (0.0 if empty else 400.0) / (1 + excess)[:, None] * np.exp(-0.5 * ((taps[None] - delay[:, None]) / 1.5) ** 2)
                 mag = direct[None] + bump + rng.normal(0, 10.0, (m, 90))
                 phase = np.exp(1j * rng.uniform(0, 2 * np.pi, (m, 1)))
                 cir[:, i] = (np.abs(mag) * phase).astype(np.complex64)
-            arrays = {"cir": cir, "t": 1.7e9 + t[sl]}
+            arrays = {"cir": cir, "t": 1.7e9 + t[sl], "fp_index": np.full((m, len(LINKS)), 64 * 700, np.uint16)}
             if position:
                 arrays["position"] = p.astype(np.float32)
             if velocity:
