@@ -63,6 +63,7 @@ def recording_epochs(path: Path):
 async def replay_recording(path: Path, model_dir: Path | None, speed: float | None, *, quiet: bool = True,
                            smoothing: bool = False, limit_frames: int | None = None,
                            empty_room_s: float | None = None) -> dict:
+    from gateway.acquisition.recorder import recording_diag
     from gateway.service.db import Store
     from gateway.service.gateway import Gateway, find_default_model
     from gateway.service.inference import MeshSpec
@@ -76,6 +77,9 @@ async def replay_recording(path: Path, model_dir: Path | None, speed: float | No
     mesh = MeshSpec(links=tuple(meta.links), window_taps=WINDOW_TAPS, first_path_tap=meta.first_path_tap, rate_hz=meta.rate_hz,
                     nodes=tuple(n.to_dict() for n in meta.nodes))
     rec_for_truth = read_recording(path)
+    if "fp_index" not in recording_diag(rec_for_truth.extras) and _needs_fp_index(Path(model_dir)):
+        raise UserError(f"recording {path} has no per-report FP_INDEX (`fp_index` or `diag_fp_index`), which model "
+                        f"{model_dir} (complex_residual) needs")
     truth = rec_for_truth.position
     truth_present = rec_for_truth.present
     times = rec_for_truth.t
@@ -214,6 +218,16 @@ async def replay_recording(path: Path, model_dir: Path | None, speed: float | No
         summary["n"] = int(len(err))
     del times
     return summary
+
+
+def _needs_fp_index(model_dir: Path) -> bool:
+    from models.model_dir import ModelDirError, load_model_dir
+    from models.preprocessing import COMPLEX_RESIDUAL
+
+    try:
+        return load_model_dir(model_dir).info.preprocessing.kind == COMPLEX_RESIDUAL
+    except ModelDirError:
+        return False  # the gateway refuses it with its own message
 
 
 def _extras(path: Path) -> set[str]:

@@ -36,7 +36,7 @@ from onnxruntime.quantization import (
 )
 from onnxruntime.quantization.shape_inference import quant_pre_process
 
-from models.data import _check_file, _mask_of
+from models.data import _check_file, _fp_index_of, _mask_of
 from models.model_dir import (
     MODEL_ONNX,
     ModelDir,
@@ -113,8 +113,9 @@ def recording_tensors(info: ModelInfo, data_path: Path, frames: np.ndarray | int
             raise UserError(f"recording {data_path} has {f['cir'].shape[2]}-tap windows, the model expects {info.window_taps}")
         cir = f["cir"][index]
         mask = _mask_of(f, index, len(meta.links))
-    pre = CirPreprocessor.from_model_info(info)
-    return index, pre.transform(cir, mask, input_links=meta.links)
+        pre = CirPreprocessor.from_model_info(info)
+        fp_index = _fp_index_of(f, data_path)[index] if pre.needs_fp_index else None
+    return index, pre.transform(cir, mask, input_links=meta.links, fp_index=fp_index)
 
 
 def onnx_sha256(path: Path) -> str:

@@ -92,6 +92,15 @@ class MqttHealth(BaseModel):
     position_rate_hz: float
 
 
+class ChartBackgroundHealth(BaseModel):
+    source: Literal["captured", "learnt"] | None = Field(
+        description="the room's own empty room for the chart: captured (POST /occupancy/background) or learnt while "
+        "empty; null until one is known (the model's training day is subtracted meanwhile)")
+    t: float | None = Field(description="Unix seconds of its last update")
+    learnt_blocks: int = Field(description="2 s blocks of empty room learnt since the gateway started")
+    capturing: bool
+
+
 class OccupancyHealth(BaseModel):
     present: bool
     t: float
@@ -103,6 +112,8 @@ class OccupancyHealth(BaseModel):
     rebaselines: int = Field(description="times a static changed room was re-learnt as empty")
     ignored_taps: int = Field(0, description="CIR taps (all links) left out of the presence score: those the "
                                              "presence_ignore_areas_m reach and those that changed at a re-learning")
+    chart_background: ChartBackgroundHealth | None = Field(
+        None, description="complex_residual models: the chart's empty room (docs/presence.md); null for other models")
 
 
 class EnvironmentChange(BaseModel):
