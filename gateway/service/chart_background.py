@@ -34,7 +34,7 @@ log = logging.getLogger(__name__)
 
 BLOCK_S = 2.0  # empty superframes summed before a block may join (longer than presence's decision delay)
 TAU_S = 120.0  # running mean of the joined blocks
-MIN_LEARNT_S = 10.0  # empty seconds learnt before the room's background replaces the model's
+MIN_LEARNT_S = 4.0  # empty seconds learnt before the room's background replaces the model's (5 s captured: 0.20 m)
 SAVE_EVERY_S = 60.0  # a learnt background is written at most this often
 FULL_WEIGHT = round(TAU_S / BLOCK_S)
 
@@ -65,14 +65,16 @@ class ChartBackground:
     def aligned(self, epoch) -> np.ndarray:
         return align_reports(epoch.cir, epoch.diag["fp_index"], self.first_path_tap)
 
-    def update(self, epoch, *, empty: bool) -> None:
-        """One superframe; `empty`: the presence detector's word that nobody is there now."""
+    def update(self, epoch, *, empty: bool | None) -> None:
+        """One superframe; `empty`: the presence detector's word that nobody is there now (None: it
+        does not know yet, it is still learning its own empty room)."""
         if self._capture is not None:
             self._capture.add(self.aligned(epoch), epoch.link_mask)
             return
         if not empty:
             self._block, self._block_n, self._pending = BackgroundMean(self.shape), 0, None
-            self._drop_next = True
+            # after someone left; not after presence learnt a static spell as the empty room
+            self._drop_next = self._drop_next or empty is False
             return
         self._block.add(self.aligned(epoch), epoch.link_mask)
         self._block_n += 1

@@ -128,7 +128,7 @@ class RoomMonitor:
             state = self.detector.update_magnitudes(mag, epoch.usable_mask)
         chart_bg = self.chart_background
         if chart_bg is not None and self.chart_background_wanted:
-            chart_bg.update(epoch, empty=not (state.present or self.detector.learning))
+            chart_bg.update(epoch, empty=None if self.detector.learning else not state.present)
         if self._pending_change:  # the operator's word, reported with the next superframe
             self._pending_change = False
             state = PresenceState(state.present, state.score, True)

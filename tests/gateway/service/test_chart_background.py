@@ -50,6 +50,16 @@ def test_learnt_once_enough_empty_seconds_have_been_confirmed():
     np.testing.assert_allclose(bg.background, EXPECTED, atol=0.01)
 
 
+def test_after_presence_learnt_its_empty_room_no_block_is_dropped():
+    """"Not known yet" (presence still learning) is not an exit: the next block may join."""
+    learning, left = tracker(), tracker()
+    feed(learning, 3.0, empty=None)
+    feed(left, 3.0, person=True, empty=False)
+    for bg in (learning, left):
+        feed(bg, MIN_LEARNT_S + BLOCK_S)
+    assert learning.source == "learnt" and left.source is None
+
+
 def test_frames_just_before_an_entry_and_just_after_an_exit_never_join():
     bg = tracker()
     feed(bg, MIN_LEARNT_S + 4 * BLOCK_S)

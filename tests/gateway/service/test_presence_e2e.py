@@ -1,6 +1,10 @@
 """Presence through the real gateway pipeline: a simulated minute in a room the model never saw
 (session 2), empty for its first 19.5 s, then the walker comes, leaves at 32.5 s and comes back at
-58 s (seed 19), replayed through ring buffer, inference and positions by `pcc replay`."""
+58 s (seed 19), replayed through ring buffer, inference and positions by `pcc replay`.
+
+The shipped chart subtracts the room's empty room (complex_residual): with the training day's
+it is lost on another day (about 2 m); with this room's, captured or learnt by the gateway while
+the room is empty, it holds there (README: at most 0.35 m on unseen days)."""
 
 from __future__ import annotations
 
@@ -36,6 +40,8 @@ def test_occupancy_through_the_gateway_with_a_measured_empty_room(walk_with_empt
     assert changes["detected"] == changes["true"], summary  # no flapping
     assert changes["max_delay_s"] <= 1.0, summary
     assert summary["presence_seconds_right"] >= 0.97, summary
+    # captured with the presence background, then kept up to date while empty
+    assert summary["chart_background"] in ("captured", "learnt") and summary["mae_m"] <= 0.35, summary
 
 
 def test_without_an_empty_room_the_detector_learns_the_first_static_spell(walk_with_empty_interval):
@@ -45,3 +51,16 @@ def test_without_an_empty_room_the_detector_learns_the_first_static_spell(walk_w
     # the first ~12 s are reported occupied (the safe answer) until the room is learnt; then right
     assert 0.70 <= summary["presence_seconds_right"] <= 0.95, summary
     assert summary["presence_changes"]["max_delay_s"] <= 1.0, summary
+    # the chart's empty room is learnt in the empty seconds after presence learnt its own
+    assert summary["chart_background"] == "learnt" and summary["mae_m"] <= 0.35, summary
+
+
+def test_a_recording_without_fp_index_is_refused_for_the_shipped_model(walk_with_empty_interval, tmp_path):
+    import h5py
+
+    bare = tmp_path / "no-fp-index.h5"
+    bare.write_bytes(walk_with_empty_interval.read_bytes())
+    with h5py.File(bare, "a") as f:
+        del f["fp_index"]
+    r = pcc("replay", str(bare), "--speed", "max", "--quiet")
+    assert r.returncode == 2 and "FP_INDEX" in r.stderr and "Traceback" not in r.stderr, r.stderr
