@@ -27,6 +27,10 @@ own paths (and the shadow they cast), whose size depends on where the person is,
 phase of the static multipath at that delay, which the clutter's centimetre jitter redraws
 every day. Without `--cache`, the P0 recording, the plain model and the session-0 test
 recordings are made in `--work` with the same recipe.
+
+The complex mode paid and is shipped as the `complex_residual` preprocessing kind
+(`pcc train --normalise complex_residual --empty-room`); this benchmark keeps the experiment as it
+was run, on rewritten recordings, beside the plain model of the same recipe.
 """
 
 from __future__ import annotations
