@@ -191,12 +191,20 @@ class RoomMonitor:
         enough = self._live_n >= ENVIRONMENT_TAU_S * self.rate_hz / 4  # a quarter of the time constant
         score = stats.score(live) if stats is not None and live is not None and enough else None
         warning = score is not None and score > ENVIRONMENT_WARNING_SCORE
+        message = ("the room differs from the model's training room: add reference points "
+                   "(POST /calibrate) or retrain")
+        chart_bg = self.chart_background
+        if self.chart_background_wanted and chart_bg is not None:
+            # a complex_residual chart follows a changed room once it subtracts this room's empty
+            # room (models/README.md "Robustness"): the warning asks for that, and only until then
+            warning = warning and chart_bg.source is None
+            message = ("the room differs from the model's training room and its empty room is not known yet: "
+                       "POST /occupancy/background while nobody is there (or wait until it is learnt)")
         return {
             "score": None if score is None else round(score, 4),
             "threshold": ENVIRONMENT_WARNING_SCORE,
             "warning": warning,
-            "message": ("the room differs from the model's training room: add reference points "
-                        "(POST /calibrate) or retrain" if warning else None),
+            "message": message if warning else None,
         }
 
     def occupancy(self) -> dict:

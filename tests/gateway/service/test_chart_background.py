@@ -19,10 +19,13 @@ PERSON = np.zeros((L, T), complex)
 PERSON[:, 30:40] = 2.0  # an echo the empty room does not have
 
 
-def frame(person: bool = False, noise: float = 0.01) -> SimpleNamespace:
+def frame(person: bool = False, noise: float = 0.01, walking_at: int | None = None) -> SimpleNamespace:
     """One superframe as the ring buffer releases it: a random carrier phase and gain per report,
-    FP_INDEX on a whole tap (so the alignment only turns the phase)."""
+    FP_INDEX on a whole tap (so the alignment only turns the phase). `walking_at`: a person whose
+    echo is at that tap (moving from frame to frame)."""
     h = ROOM + (PERSON if person else 0) + noise * (rng.normal(size=(L, T)) + 1j * rng.normal(size=(L, T)))
+    if walking_at is not None:
+        h = h + 2.0 * np.exp(-0.5 * (np.arange(T) - walking_at) ** 2)
     h = h * (rng.uniform(0.5, 2.0, (L, 1)) * np.exp(2j * np.pi * rng.uniform(size=(L, 1))))
     return SimpleNamespace(cir=h.astype(np.complex64), diag={"fp_index": np.full(L, 64 * 700, np.uint16)},
                            link_mask=np.ones(L, bool))
@@ -98,3 +101,30 @@ def test_an_unusable_kept_background_is_ignored(tmp_path, damage):
         np.savez(path, background=np.zeros((6, T), complex), source="captured", t=0.0, first_path_tap=FIRST)
     bg = tracker(path)
     assert bg.source is None and bg.background is None
+
+
+def test_the_environment_warning_asks_for_the_empty_room_until_the_chart_has_it():
+    """A complex_residual chart follows a changed room once it has that room's empty room, so the
+    warning (a room unlike the training one) asks for the empty room, and stops once it is known."""
+    from gateway.service.room import ENVIRONMENT_TAU_S, RoomMonitor
+    from models.environment import InputStats
+
+    room = RoomMonitor(n_links=L, n_taps=T, rate_hz=RATE_HZ, background_path=None, chart_background=tracker())
+    room.chart_background_wanted = True
+    # a "training room" nothing like this one
+    room.set_model_room(InputStats(mean=np.zeros((L, T), np.float32), var=np.full((L, T), 1e-4, np.float32)))
+
+    def run(seconds: float, walking: bool) -> None:
+        for i in range(round(seconds * RATE_HZ)):
+            f = frame(walking_at=20 + (i // 4) % 40 if walking else None)
+            f.usable_mask, f.t = f.link_mask, i / RATE_HZ
+            room.update(f)
+
+    run(ENVIRONMENT_TAU_S / 4 + 1, walking=True)  # someone walks from the start: nothing learnt
+    env = room.environment_change()
+    assert env["warning"] and "occupancy/background" in env["message"], env
+    done = room.capture_background(2.0)
+    run(3.0, walking=False)
+    assert done.is_set() and room.chart_background.source == "captured"
+    env = room.environment_change()
+    assert env["score"] > env["threshold"] and not env["warning"] and env["message"] is None, env
