@@ -110,8 +110,9 @@ def test_ten_seconds_over_tcp_and_replay(tmp_path):
     hold = cfg.timing.hold_frames
     expected_degraded = 14 * radio.lost_report_prob * (1 - 1 / radio.loss_burst_frames) ** hold
     assert not_degraded >= 1 - 2 * expected_degraded - 0.01
-    # Every missing report is one the simulated radio lost (about 0.5 % of frames): none lost in the gateway.
-    assert missing <= radio_lost + 14 * 2 + 10
+    # Every missing report is one the simulated radio lost (about 0.5 % of frames) or one that came
+    # after its superframe's deadline (late, counted below): none lost in the gateway.
+    assert missing <= radio_lost + h.superframe.late_reports + 14 * 2 + 10, (missing, radio_lost, h.superframe)
     assert complete >= 0.99 * (1 - 0.005) ** 14 - 0.03
     # A report arrives late only where a host stall held it past its superframe's deadline: then the
     # epoch went out without it (degraded) and the report is counted, not delivered twice. A fresh CI
