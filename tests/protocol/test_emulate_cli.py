@@ -68,7 +68,9 @@ def test_emulate_serves_six_nodes_and_writes_truth_until_stopped(tmp_path, sig=s
 def test_emulate_exits_cleanly_on_ctrl_c(tmp_path):
     proc, urls = _start("--port-base", "0", "--truth-out", str(tmp_path / "t.csv"))
     proc.send_signal(signal.SIGINT)
-    out, err = proc.communicate(timeout=20)
+    # the shutdown is bounded by its own timeouts (ports, loop thread, simulator thread: 5 s each);
+    # a host with heavy CPU steal took more than 20 s once, so the bound here is theirs plus margin
+    out, err = proc.communicate(timeout=45)
     assert proc.returncode == 0 and "Traceback" not in err
     assert (tmp_path / "t.csv").read_text().splitlines() == ["t,x,y"]
 
