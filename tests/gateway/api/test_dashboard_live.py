@@ -262,6 +262,9 @@ def test_a_stopped_node_turns_its_links_red_and_back(live):
         time.sleep(0.2)  # a fast run: wait for the first drop and return
     time.sleep(2.5)
     gateway = watcher.changes
+    # a slow start: the watcher's first look may come before node 4 has connected at all
+    first_up = next((i for i, (c, _) in enumerate(gateway) if c is True), 0)
+    gateway = gateway[first_up:]
     shown = page.evaluate("window.node4Changes")
     print(f"\nnode 4 in /health: {[(c, round(t, 2)) for c, t in gateway]}\non the page: {[(c, round(t, 2)) for c, t in shown]}")
     lost = [t for c, t in gateway[1:] if c is False]
