@@ -94,11 +94,7 @@ def background_from_recording(path: str | Path, links: Sequence[str] | None = No
     the background `complex_residual` subtracts (`models.background`)."""
     path = Path(path)
     meta, _ = _check_file(path)
-    links = list(meta.links if links is None else links)
-    missing = [link for link in links if link not in meta.links]
-    if missing:
-        raise UserError(f"empty-room recording {path} lacks links {missing} (it has {meta.links})")
-    index = np.array([meta.links.index(link) for link in links], dtype=np.intp)
+    links, index = _link_index(path, meta, links, "empty-room recording")
     mean = None
     for _, cir, fp, mask in _complex_chunks(path, index, chunk_frames, True):
         with np.errstate(invalid="ignore"):
@@ -111,6 +107,16 @@ def background_from_recording(path: str | Path, links: Sequence[str] | None = No
     except BackgroundError as exc:
         raise UserError(f"empty-room recording {path}: {exc}") from None
     return background, meta.first_path_tap
+
+
+def _link_index(path: Path, meta: RecordingMeta, links: Sequence[str] | None, what: str) -> tuple[list[str], np.ndarray]:
+    """(the model's links, default all of the recording's; their indices in the recording's link
+    axis); UserError naming the links the recording lacks."""
+    links = list(meta.links if links is None else links)
+    missing = [link for link in links if link not in meta.links]
+    if missing:
+        raise UserError(f"{what} {path} lacks links {missing} (it has {meta.links})")
+    return links, np.array([meta.links.index(link) for link in links], dtype=np.intp)
 
 
 def _check_file(path: Path) -> tuple[RecordingMeta, int]:
@@ -165,11 +171,7 @@ def prepare(
     """
     path = Path(path)
     meta, n = _check_file(path)
-    links = list(meta.links if links is None else links)
-    missing = [link for link in links if link not in meta.links]
-    if missing:
-        raise UserError(f"recording {path} lacks links {missing} (it has {meta.links})")
-    index = np.array([meta.links.index(link) for link in links], dtype=np.intp)
+    links, index = _link_index(path, meta, links, "recording")
     with h5py.File(path, "r", libver="latest", swmr=True) as f:
         n_taps = f["cir"].shape[2]
         t = np.asarray(f["t"][:n], dtype=np.float64)

@@ -64,40 +64,37 @@ def change_scenario(kind: str, base: str = "office"):
     return scen.model_copy(update={"changes": [*scen.changes, *changes]}), 0, 0
 
 
-def simulate_change(out: Path, kind: str | None, person: str, minutes: float, seed: int, *, session: int = 0, others: int = 0) -> Path:
-    """Write a test recording (cached: an existing file is kept). kind None: the reference room
-    in `session` with `others` walkers; otherwise `change_scenario(kind)`."""
+def _simulate_cached(out: Path, scenario, person: str, minutes: float, seed: int, *, session: int, others: int,
+                     pdr: bool) -> Path:
+    """Write a simulated recording unless `out` already holds one."""
     from pcc.dataset import write_recording
     from simulator.recording import simulate_recording
 
     out = Path(out)
     if out.exists() and out.stat().st_size > 0:
         return out
-    scen = "office"
-    if kind is not None:
-        scen, session, others = change_scenario(kind)
-    rec = simulate_recording(scen, person, minutes, seed, pdr=True, session=session, others=others)
+    rec = simulate_recording(scenario, person, minutes, seed, pdr=pdr, session=session, others=others)
     out.parent.mkdir(parents=True, exist_ok=True)
     write_recording(out, rec)
     return out
+
+
+def simulate_change(out: Path, kind: str | None, person: str, minutes: float, seed: int, *, session: int = 0, others: int = 0) -> Path:
+    """Write a test recording (cached: an existing file is kept). kind None: the reference room
+    in `session` with `others` walkers; otherwise `change_scenario(kind)`."""
+    scen = "office"
+    if kind is not None:
+        scen, session, others = change_scenario(kind)
+    return _simulate_cached(out, scen, person, minutes, seed, session=session, others=others, pdr=True)
 
 
 def simulate_empty_room(out: Path, kind: str | None, *, session: int = 0, minutes: float = 1.0, seed: int = 100) -> Path:
     """The test room of `kind` (or the reference room in `session`) with nobody in it: what the
     gateway captures there (cached). The `person` kind's empty room has no walker at all."""
-    from pcc.dataset import write_recording
-    from simulator.recording import simulate_recording
-
-    out = Path(out)
-    if out.exists() and out.stat().st_size > 0:
-        return out
     scen = "office"
     if kind is not None:
         scen, session, _ = change_scenario(kind)
-    rec = simulate_recording(scen, "none", minutes, seed, pdr=False, session=session, others=0)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    write_recording(out, rec)
-    return out
+    return _simulate_cached(out, scen, "none", minutes, seed, session=session, others=0, pdr=False)
 
 
 def _chart(model_dir: str | Path, data_path: str | Path, *, with_position: bool, empty_room: str | Path | None = None):
