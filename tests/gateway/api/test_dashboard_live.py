@@ -261,11 +261,12 @@ def test_a_stopped_node_turns_its_links_red_and_back(live):
     while not any(c for c, _ in watcher.changes[1:]) and time.monotonic() < deadline:
         time.sleep(0.2)  # a fast run: wait for the first drop and return
     time.sleep(2.5)
-    gateway = watcher.changes
+    gateway = list(watcher.changes)
     # a slow start: the watcher's first look may come before node 4 has connected at all
     first_up = next((i for i, (c, _) in enumerate(gateway) if c is True), 0)
     gateway = gateway[first_up:]
     shown = page.evaluate("window.node4Changes")
+    t_looked = time.time()
     print(f"\nnode 4 in /health: {[(c, round(t, 2)) for c, t in gateway]}\non the page: {[(c, round(t, 2)) for c, t in shown]}")
     lost = [t for c, t in gateway[1:] if c is False]
     back = [t for c, t in gateway[1:] if c is True]
@@ -275,7 +276,9 @@ def test_a_stopped_node_turns_its_links_red_and_back(live):
 
     # every drop: its links red on the page within 2 s of the gateway losing the node (the links
     # may go missing a moment before the node is declared lost: that is this drop's red too) ...
-    for t_lost in lost:
+    # (a drop less than 2 s before the page was read has not had its 2 s yet: on a slow run node 4
+    # may have flapped again just before the look)
+    for t_lost in [t for t in lost if t + 2.0 <= t_looked]:
         red = changed_to("red", t_lost - 3.0, t_lost + 2.0)
         assert red, (t_lost, gateway, shown)
         print(f"node 4 lost at {t_lost:.2f}: links red on the page at {red[-1] - t_lost:+.2f} s")
@@ -283,7 +286,7 @@ def test_a_stopped_node_turns_its_links_red_and_back(live):
     # reconnects may flap once more)
     for t_back in back:
         t_next = min([t for t in lost if t > t_back] + [t_back + 2.5])
-        if t_next < time.time():
+        if t_next < t_looked:
             fresh = changed_to("fresh", t_back - 0.5, t_next)
             assert fresh, (t_back, gateway, shown)
             print(f"node 4 back at {t_back:.2f}: links fresh on the page at {fresh[0] - t_back:+.2f} s")
