@@ -27,36 +27,55 @@ import numpy as np
 
 from pcc.constants import FP_INDEX_SCALE  # FP_INDEX is 10.6 fixed point
 
-PAD_FACTOR = 4  # the FFT of a window is taken on 4x its length, so the shift does not wrap the tail round
-_RAMPS: dict[int, np.ndarray] = {}  # n_taps -> (FP_INDEX_SCALE, PAD_FACTOR * n_taps) phase ramps
+PAD_FACTOR = 4  # the shift is defined as an FFT phase ramp on 4x the window, so it does not wrap the tail round
+_SHIFT_SPECTRA: dict[int, np.ndarray] = {}  # n_taps -> (FP_INDEX_SCALE, 2 * n_taps - 1 rounded up) spectra
 
 
-def _ramps(n_taps: int) -> np.ndarray:
-    """The FFT phase ramp of every fractional tap FP_INDEX can report (64 of them), computed once:
-    the gateway aligns 14 reports per superframe, and the exponentials were most of that cost."""
-    ramps = _RAMPS.get(n_taps)
-    if ramps is None:
-        k = np.fft.fftfreq(PAD_FACTOR * n_taps)
+def shift_spectra(n_taps: int) -> np.ndarray:
+    """(64, n_fft) spectra of the 64 fractional shifts FP_INDEX can report, computed once.
+
+    The shift is the phase ramp `exp(2j pi frac k)` on the FFT of the window zero-padded to 4x
+    its length, keeping the first `n_taps` outputs: a circular convolution on 4 * n_taps points of
+    which only lags -(n_taps - 1) .. n_taps - 1 ever meet the window. Those lags alone, placed on
+    2 * n_taps points, give the same outputs (to 1e-16; tests/models/test_background.py) from two
+    transforms half as long, and the ramps' exponentials are not taken per frame: both were most of
+    the gateway's cost per frame (issue 17)."""
+    spectra = _SHIFT_SPECTRA.get(n_taps)
+    if spectra is None:
         frac = np.arange(FP_INDEX_SCALE) / FP_INDEX_SCALE
-        ramps = _RAMPS[n_taps] = np.exp(2j * np.pi * frac[:, None] * k[None])
-    return ramps
+        ramps = np.exp(2j * np.pi * frac[:, None] * np.fft.fftfreq(PAD_FACTOR * n_taps)[None])
+        impulse = np.fft.ifft(ramps, axis=-1)  # (64, 4T): the shift's kernel at every lag mod 4T
+        n_fft = 2 * n_taps
+        lags = np.arange(-(n_taps - 1), n_taps)
+        kernel = np.zeros((FP_INDEX_SCALE, n_fft), np.complex128)
+        kernel[:, lags % n_fft] = impulse[:, lags % (PAD_FACTOR * n_taps)]
+        spectra = _SHIFT_SPECTRA[n_taps] = np.fft.fft(kernel, axis=-1)
+    return spectra
 
 
 def align_reports(cir: np.ndarray, fp_index: np.ndarray, first_path_tap: int) -> np.ndarray:
     """(..., L, T) complex reports and their (..., L) FP_INDEX -> complex128, aligned (module
-    docstring): first path moved onto `first_path_tap`, its phase zero, unit energy per link."""
+    docstring): first path moved onto `first_path_tap`, its phase zero, unit energy per link.
+    Few numpy calls on purpose: the gateway runs this on every frame."""
     cir = np.asarray(cir)
     n_taps = cir.shape[-1]
+    spectra = shift_spectra(n_taps)
     frac_index = np.rint(fp_index).astype(np.int64) % FP_INDEX_SCALE  # the register is an integer (10.6)
-    spectrum = np.fft.fft(cir.astype(np.complex128), n=PAD_FACTOR * n_taps, axis=-1)
-    spectrum *= _ramps(n_taps)[frac_index]
+    spectrum = np.fft.fft(cir.astype(np.complex128, copy=False), n=spectra.shape[-1], axis=-1)
+    spectrum *= spectra[frac_index]
     x = np.fft.ifft(spectrum, axis=-1)[..., :n_taps]
     # one factor per report: the first path's phase turned to zero, and the energy to one
     first = x[..., first_path_tap]
     size = np.abs(first)
-    energy = np.sqrt(np.add.reduce(x.real * x.real + x.imag * x.imag, axis=-1))
-    turn = np.where(size > 0, first.conj() / np.where(size > 0, size, 1.0), 1.0)
-    x *= (turn / np.where(energy > 0, energy, 1.0))[..., None]
+    pairs = x.view(np.float64)  # (re, im) interleaved: the energy in one product
+    energy = np.sqrt(np.einsum("...i,...i->...", pairs, pairs))
+    if (size > 0).all():  # every report has a first path (and so energy): nearly every frame
+        factor = first.conj()
+        factor /= size * energy
+    else:  # a zero or NaN report: left unturned and unscaled (a NaN one stays NaN)
+        turn = np.where(size > 0, first.conj() / np.where(size > 0, size, 1.0), 1.0)
+        factor = turn / np.where(energy > 0, energy, 1.0)
+    x *= factor[..., None]
     return x
 
 

@@ -68,3 +68,32 @@ def test_on_real_dw1000_captures_the_fp_index_fraction_is_the_sub_tap_phase():
         raw = windows / np.linalg.norm(windows, axis=-1, keepdims=True)
         assert spread(aligned) < 0.6 * spread(raw), name
         assert spread(shuffled) > spread(aligned), name
+
+
+def test_the_shift_on_twice_the_window_equals_its_definition_on_four_times():
+    """align_reports computes the FFT phase ramp on the 4x zero-padded window (the definition the
+    shipped model was trained with) as a circular convolution on 2x: the same numbers, any batch
+    shape, zero and NaN reports included."""
+    from pcc.constants import FP_INDEX_SCALE
+
+    rng = np.random.default_rng(3)
+    cir = (rng.normal(size=(6, 14, 90)) + 1j * rng.normal(size=(6, 14, 90))).astype(np.complex64)
+    cir[1, 2] = 0
+    cir[2, 7, 40] = np.nan
+    fp = rng.integers(0, 64 * 1000, size=(6, 14)).astype(np.float64)
+    k = np.fft.fftfreq(4 * 90)
+    frac = (fp.astype(np.int64) % FP_INDEX_SCALE) / FP_INDEX_SCALE
+    shifted = np.fft.ifft(np.fft.fft(cir.astype(np.complex128), n=4 * 90, axis=-1)
+                          * np.exp(2j * np.pi * frac[..., None] * k), axis=-1)[..., :90]
+    first = shifted[..., FIRST]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        want = shifted * np.where(np.abs(first) > 0, first.conj() / np.abs(first), 1.0)[..., None]
+        energy = np.linalg.norm(want, axis=-1)
+        want = want / np.where(energy > 0, energy, 1.0)[..., None]
+    with np.errstate(invalid="ignore"):
+        got = align_reports(cir, fp, FIRST)
+    assert np.array_equal(np.isnan(got), np.isnan(want))
+    assert np.nanmax(np.abs(got - want)) < 1e-13
+    assert not got[1, 2].any()
+    one = align_reports(cir[0, 3], fp[0, 3], FIRST)  # a single report, as the gateway may align it
+    assert np.abs(one - want[0, 3]).max() < 1e-13
