@@ -1,0 +1,117 @@
+"""Where a frame's time goes between the ring buffer and the bus (issue 17), in one run (make bench).
+
+    .venv/bin/python -m pytest -q -m slow -s bench/test_pipeline_stages.py
+    PYTHONPATH=. .venv/bin/python bench/test_pipeline_stages.py RECORDING.h5 [MODEL_DIR]
+
+`pcc replay --speed max` of a simulated recording (or the one given) through the shipped model, with
+a wall-clock timer around each stage of the hot path: the recording's frames through the ring
+buffer, the shared preprocessing (`LoadedModel.epoch_tensor`), the network (`run_tensor`), the
+presence detector (`RoomMonitor.update`) and, inside it, the detector's own step and the chart's
+empty-room learning, the position estimator, the JSON text and the publishing. Beside them, in the
+same run: the bare onnxruntime call on the same preprocessed frames, so the network's share can be
+read against what it costs alone (cache effects make it dearer inside the pipeline). A timer costs
+about half a microsecond a call, so the replay itself runs a little slower than without them.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import collections
+import functools
+import json
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+STAGES = (  # (module, class, method, label): the hot path's stages, in the order a frame meets them
+    ("gateway.service.inference", "LoadedModel", "epoch_tensor", "preprocessing"),
+    ("gateway.service.inference", "LoadedModel", "run_tensor", "network"),
+    ("gateway.service.room", "RoomMonitor", "update", "presence (all)"),
+    ("models.presence", "PresenceDetector", "update_magnitudes", "  presence detector"),
+    ("gateway.service.chart_background", "ChartBackground", "update", "  chart empty-room learning"),
+    ("gateway.service.positions", "PositionEstimator", "update", "position estimator"),
+    ("gateway.service.gateway", "Gateway", "_publish", "publishing"),
+    ("gateway.service.gateway", "Gateway", "on_epoch", "on_epoch (all of the service)"),
+)
+
+
+def _timed(fn, label: str, totals: collections.Counter):
+    @functools.wraps(fn)
+    def timed(*args, **kwargs):
+        t0 = time.perf_counter()
+        try:
+            return fn(*args, **kwargs)
+        finally:
+            totals[label] += time.perf_counter() - t0
+    return timed
+
+
+def stage_figures(recording: Path, model: Path | None = None) -> dict:
+    """Microseconds a frame per stage of `pcc replay --speed max`, and the bare call beside them."""
+    import importlib
+
+    import gateway.replay_cli as replay_cli
+    from bench.test_quantized import bare_fps
+    from gateway.service.gateway import find_default_model
+
+    model = model or find_default_model()
+    totals: collections.Counter = collections.Counter()
+    originals = []
+    for module_name, cls_name, method, label in STAGES:
+        cls = getattr(importlib.import_module(module_name), cls_name)
+        originals.append((cls, method, getattr(cls, method)))
+        setattr(cls, method, _timed(getattr(cls, method), label, totals))
+    reading = replay_cli.recording_epochs
+
+    def timed_reading(path):
+        frames = reading(path)
+        while True:
+            t0 = time.perf_counter()
+            epoch = next(frames, None)
+            totals["recording -> ring buffer -> epoch"] += time.perf_counter() - t0
+            if epoch is None:
+                return
+            yield epoch
+
+    replay_cli.recording_epochs = timed_reading
+    try:
+        result = asyncio.run(replay_cli.replay_recording(recording, model, None, quiet=True))
+    finally:
+        replay_cli.recording_epochs = reading
+        for cls, method, fn in originals:
+            setattr(cls, method, fn)
+    n = result["frames"]
+    us = {label: round(totals[label] / n * 1e6, 1) for label in
+          ["recording -> ring buffer -> epoch"] + [s[3] for s in STAGES] if label in totals}
+    bare = bare_fps(model, recording)
+    return {"frames": n, "replay_fps": result["fps"], "replay_cpu_ms": result.get("cpu_ms_per_frame"),
+            "bare_fps": bare["bare_fps"], "bare_us": round(1e6 / bare["bare_fps"], 1), "stages_us": us}
+
+
+def _print(figures: dict) -> None:
+    rows = [f"| {label} | {value} |" for label, value in figures["stages_us"].items()]
+    print(f"\n{figures['frames']} frames, replay {figures['replay_fps']} frames/s, bare call {figures['bare_fps']}/s "
+          f"({figures['bare_us']} us) in the same run\n| stage | us a frame |\n| --- | --- |\n" + "\n".join(rows))
+    print(json.dumps(figures))
+
+
+@pytest.mark.slow
+def test_where_a_frame_goes(tmp_path):
+    from gateway.service.gateway import find_default_model
+    from tests.support.require import require
+
+    require("shipped model", find_default_model() is not None, "make model writes models/pretrained/")
+    from bench.test_quantized import _simulate
+
+    figures = stage_figures(_simulate(tmp_path / "P1.h5", "P1", 1, 1.0))
+    _print(figures)
+    stages = figures["stages_us"]
+    # every stage was timed on every frame, and the parts of the service fit inside it
+    assert figures["frames"] == 2400 and stages["network"] > 0
+    assert stages["preprocessing"] + stages["network"] + stages["presence (all)"] <= stages["on_epoch (all of the service)"]
+
+
+if __name__ == "__main__":
+    _print(stage_figures(Path(sys.argv[1]), Path(sys.argv[2]) if len(sys.argv) > 2 else None))
