@@ -194,14 +194,18 @@ class RingBuffer:
         n = int(np.count_nonzero(mask))
         if n == 0:
             return False
-        if n == self.n_links:
+        complete = n == self.n_links
+        if complete:
             self._cir[slot] = cir
         else:
             self._cir[slot, mask] = cir[mask]
         for name, values in (diag or {}).items():
             arr = self._diag.get(name)
             if arr is not None:
-                arr[slot, mask] = np.asarray(values)[mask]
+                if complete:  # nearly every frame: a plain row copy, not ten masked ones
+                    arr[slot] = values
+                else:
+                    arr[slot, mask] = np.asarray(values)[mask]
         self._mask[slot] = mask
         self._count[slot] = n
         if t_monotonic > self._t_last[slot]:
@@ -286,7 +290,7 @@ class RingBuffer:
             age[:] = 0
             self._held[:] = cir
             self._held_diag[:] = diag
-            holdable = stale = np.zeros_like(mask)
+            usable = mask.copy()
             degraded = False
         else:
             # hold policy, vectorised over links
@@ -300,6 +304,7 @@ class RingBuffer:
             dead = stale & ~holdable
             cir[dead] = 0
             diag[stale] = 0
+            usable = mask | holdable
             degraded = bool(dead.any())
         seq = int(self._seq[slot])
         self._last_emitted = seq
@@ -318,7 +323,7 @@ class RingBuffer:
             cir=cir,
             link_mask=mask,
             age_frames=age.copy(),
-            usable_mask=mask | holdable,
+            usable_mask=usable,
             degraded=degraded,
             diag=DiagRecords(diag),
             t_last_report_monotonic=t_last,
