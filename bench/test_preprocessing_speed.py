@@ -4,7 +4,7 @@
 
 `FramePreprocessor` (what `LoadedModel.tensor` calls for every superframe) on the same simulated
 frames, for `magnitude_global_max`, `link_energy` and the shipped `complex_residual`, whose report
-alignment (two FFTs of 14 x 360 points, `models/background.py`) is most of its cost; and the
+alignment (two FFTs of 14 x 180 points, `models/background.py`) is most of its cost; and the
 alignment alone. Microseconds a frame, median of five rounds; the ratios are to the plain kind in
 the same run, since this machine's speed changes from minute to minute.
 """

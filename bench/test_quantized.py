@@ -187,9 +187,10 @@ def _live_figures(base: str) -> dict:
         "live_clients_ms_p50": clients.get("latency_ms_p50"), "live_clients_ms_p99": clients.get("latency_ms_p99"),
         "live_rate_hz": clients.get("gateway_rate_hz"), "live_ws_rate_hz_min": clients.get("ws_rate_hz_min"),
         "live_skipped": inference["skipped"],
-        # where the live latency goes: last report -> chart (the ring buffer's release, then
-        # preprocessing and the ONNX call), and those two alone
-        "live_chart_ms_p50": inference["latency_ms_p50"], "live_compute_ms_p50": inference["compute_ms_p50"],
+        # where the live latency goes: last report -> chart, the ring buffer's release -> chart, and
+        # the preprocessing and the ONNX call alone
+        "live_chart_ms_p50": inference["latency_ms_p50"], "live_released_to_chart_ms_p50": inference["from_emit_ms_p50"],
+        "live_compute_ms_p50": inference["compute_ms_p50"],
     }
 
 
