@@ -72,7 +72,8 @@ class ChartBackground:
             self._capture.add(self.aligned(epoch), epoch.link_mask)
             return
         if not empty:
-            self._block, self._block_n, self._pending = BackgroundMean(self.shape), 0, None
+            if self._block_n or self._pending is not None:  # (a block with no frame in it is fresh already)
+                self._block, self._block_n, self._pending = BackgroundMean(self.shape), 0, None
             # after someone left; not after presence learnt a static spell as the empty room
             self._drop_next = self._drop_next or empty is False
             return
