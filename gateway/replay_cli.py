@@ -181,6 +181,8 @@ async def replay_recording(path: Path, model_dir: Path | None, speed: float | No
         "fed": fed,
         "skipped": stats.skipped,
         "errors": stats.errors,
+        # frames nobody was in (presence said so): their chart was not computed
+        "uncharted": stats.uncharted,
         "seconds": round(elapsed, 3),
         "fps": round(frames / elapsed, 2) if elapsed > 0 else 0.0,
         "cpu_ms_per_frame": round(cpu_s * 1e3 / frames, 4) if frames else None,

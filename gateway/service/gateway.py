@@ -121,6 +121,8 @@ class Gateway:
         self.started_monotonic = time.monotonic()
         self.positions_published = 0
         self.nonfinite_charts = 0
+        self._epoch_presence: tuple[Epoch, PresenceState] | None = None  # `_presence_first`'s, for `_on_result`
+        self._occupancy_change_due = False  # an occupancy change not yet published
         self._loop: asyncio.AbstractEventLoop | None = None
         self._tasks: list[asyncio.Task] = []
         self._pub_times: deque[float] = deque(maxlen=400)
@@ -214,7 +216,8 @@ class Gateway:
     def _swap_in(self, model: LoadedModel, transform: Transform | None) -> None:
         """Model and transform change together, between two epochs of the worker."""
         if self.worker is None:
-            self.worker = InferenceWorker(model, self._on_result, inline_below_ms=self.settings.inference_inline_below_ms)
+            self.worker = InferenceWorker(model, self._on_result, inline_below_ms=self.settings.inference_inline_below_ms,
+                                          wants_chart=self._presence_first)
         else:
             self.worker.swap(model)
         self.estimator.set_transform(transform)
@@ -235,13 +238,30 @@ class Gateway:
         if self.worker is not None:
             self.worker.submit(epoch)
 
-    def _on_result(self, epoch: Epoch, chart: np.ndarray, model: LoadedModel, t_done: float) -> None:
-        """Inference thread: chart -> position -> JSON text, handed to the loop."""
-        if not np.isfinite(chart).all():
+    def _presence_first(self, epoch: Epoch) -> bool:
+        """Inference thread, before the chart: is anyone there? An empty room's position is not
+        reported, so its chart is not computed (`InferenceWorker` `wants_chart`)."""
+        presence = self._presence_of(epoch)
+        self._epoch_presence = (epoch, presence)
+        return presence.present
+
+    def _presence_of(self, epoch: Epoch) -> PresenceState:
+        presence = self.room.update(epoch) if self.settings.presence_detection else ALWAYS_PRESENT
+        if presence.changed:  # reported with this epoch's position, or the next one published
+            self._occupancy_change_due = True
+        return presence
+
+    def _on_result(self, epoch: Epoch, chart: np.ndarray | None, model: LoadedModel, t_done: float) -> None:
+        """Inference thread: chart -> position -> JSON text, handed to the loop. `chart` is None
+        when nobody is there (`_presence_first`)."""
+        seen = self._epoch_presence
+        self._epoch_presence = None
+        presence = seen[1] if seen is not None and seen[0] is epoch else self._presence_of(epoch)
+        if chart is not None and not np.isfinite(chart).all():
             self.nonfinite_charts += 1
             return
+        occupancy_changed, self._occupancy_change_due = self._occupancy_change_due, False
         n_fresh = model.n_fresh(epoch.link_mask)
-        presence = self.room.update(epoch) if self.settings.presence_detection else ALWAYS_PRESENT
         self._room_background_to(model)  # from the next epoch on
         # no empty room known yet: the statistic measures against nothing, so none is reported
         score = None if (not self.settings.presence_detection or self.room.detector.learning) else presence.score
@@ -262,16 +282,16 @@ class Gateway:
         message = position.to_message()
         events = self.zones.annotate(message) if self.zones is not None else []
         text = _compact_json(message)
-        if self.worker is not None and self.worker.stats.compute_ms:  # this epoch's, appended just before
+        if chart is not None and self.worker is not None and self.worker.stats.compute_ms:  # this epoch's, appended just before
             self.latency.inference.observe(self.worker.stats.compute_ms[-1] / 1e3)
         if threading.get_ident() == self._loop_thread:  # inline inference on the loop: publish now
-            self._publish(position, message, text, events, presence.changed)
+            self._publish(position, message, text, events, occupancy_changed)
             return
         # From another thread: one wake-up of the loop per batch, not per position. While the loop
         # has not yet taken what is waiting, later positions join it (in order) without another
         # write to the loop's self-pipe, which cost as much as the Kalman filter and the JSON.
         with self._outbox_lock:
-            self._outbox.append((position, message, text, events, presence.changed))
+            self._outbox.append((position, message, text, events, occupancy_changed))
             if self._outbox_scheduled:
                 return
             self._outbox_scheduled = True
@@ -342,6 +362,7 @@ class Gateway:
             inference=InferenceHealth(
                 submitted=stats.submitted if stats else 0,
                 processed=stats.processed if stats else 0,
+                uncharted=stats.uncharted if stats else 0,
                 skipped=stats.skipped if stats else 0,
                 errors=stats.errors if stats else 0,
                 last_error=stats.last_error if stats else None,

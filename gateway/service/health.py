@@ -31,6 +31,7 @@ class PositionsHealth(BaseModel):
 class InferenceHealth(BaseModel):
     submitted: int
     processed: int
+    uncharted: int = Field(0, description="epochs of an empty room: presence said nobody was there, so no chart was computed")
     skipped: int = Field(description="epochs replaced while pending: inference fell behind")
     errors: int
     last_error: str | None

@@ -21,6 +21,10 @@ Two rules shape this module:
   `inline_below_ms` (1 ms by default) is therefore run inline in `submit`, in the caller's thread,
   with nothing to queue and so nothing to skip; a slower one (the `paper` network) keeps the
   thread, so that it never blocks the event loop. The choice is made again at each model swap.
+* **No chart nobody will see.** `wants_chart(epoch)`, when given, runs first (the gateway's
+  presence detector): an epoch it declines is handed on with no chart (`None`) and counted in
+  `uncharted`, since a position is not reported while the room is empty; the network and its
+  preprocessing were the larger part of an empty room's frame.
 """
 
 from __future__ import annotations
@@ -253,6 +257,7 @@ def load_model(path: str | Path, mesh: MeshSpec, *, threads: int = 1) -> LoadedM
 class InferenceStats:
     submitted: int = 0
     processed: int = 0
+    uncharted: int = 0  # declined by `wants_chart` (nobody there): handed on without a chart
     skipped: int = 0  # replaced while pending: inference fell behind
     errors: int = 0
     last_error: str | None = None
@@ -261,7 +266,7 @@ class InferenceStats:
     emit_ms: list[float] = field(default_factory=list)  # epoch released by the ring buffer -> chart
 
 
-ResultCallback = Callable[[Epoch, np.ndarray, LoadedModel, float], None]
+ResultCallback = Callable[[Epoch, "np.ndarray | None", LoadedModel, float], None]
 
 
 class InferenceWorker:
@@ -270,14 +275,17 @@ class InferenceWorker:
 
     `on_result(epoch, chart, model, t_done_monotonic)` runs in the worker thread, or inline in the
     thread that called `submit`; it must be quick and hand anything for the event loop over with
-    `loop.call_soon_threadsafe` when it is not on the loop.
+    `loop.call_soon_threadsafe` when it is not on the loop. `wants_chart(epoch)` runs just before
+    the chart, in the same thread; False hands the epoch on with `chart` None.
     """
 
     LATENCY_WINDOW = 2000
 
     def __init__(self, model: LoadedModel, on_result: ResultCallback, *, name: str = "pcc-inference",
-                 max_pending: int = 2, inline_below_ms: float = 0.0) -> None:
+                 max_pending: int = 2, inline_below_ms: float = 0.0,
+                 wants_chart: Callable[[Epoch], bool] | None = None) -> None:
         self._on_result = on_result
+        self._wants_chart = wants_chart
         # one lock, two conditions: the thread waits for work, submit(block) and drain for room or
         # idleness; an inline epoch then wakes nobody who cannot use it
         lock = threading.Lock()
@@ -361,8 +369,12 @@ class InferenceWorker:
 
     def _process(self, epoch: Epoch) -> None:
         try:
-            t_start = time.monotonic()
             model = self._model
+            if self._wants_chart is not None and not self._wants_chart(epoch):
+                self.stats.uncharted += 1
+                self._on_result(epoch, None, model, time.monotonic())
+                return
+            t_start = time.monotonic()
             chart = model.epoch_chart(epoch)
             t_done = time.monotonic()
             self.stats.processed += 1

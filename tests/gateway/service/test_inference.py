@@ -88,6 +88,34 @@ def test_worker_survives_a_failing_epoch(tmp_path):
     assert got == [2] and worker.stats.errors == 1 and "links" in worker.stats.last_error
 
 
+def test_an_epoch_nobody_is_in_is_handed_on_without_a_chart(tmp_path):
+    """`wants_chart` (the gateway's presence detector) runs first, in the same thread; an epoch it
+    declines costs no network run and reaches `on_result` with chart None."""
+    model = load_model(make_model_dir(tmp_path / "m"), MESH)
+    got, asked = [], []
+    runs = []
+    run_tensor = model.run_tensor
+    model.run_tensor = lambda x: runs.append(1) or run_tensor(x)
+
+    def someone_there(epoch):
+        asked.append((epoch.seq, threading.current_thread().name))
+        return epoch.seq % 2 == 0
+
+    worker = InferenceWorker(model, lambda e, c, m, t: got.append((e.seq, None if c is None else c.round(2).tolist())),
+                             wants_chart=someone_there)
+    worker.start()
+    try:
+        for seq in range(1, 5):
+            worker.submit(epoch_at(seq, 2.5, 7.0), block=True)
+        assert worker.drain(5)
+    finally:
+        worker.stop()
+    assert [seq for seq, _ in asked] == [1, 2, 3, 4] and {name for _, name in asked} == {"pcc-inference"}
+    assert got == [(1, None), (2, [2.5, 7.0]), (3, None), (4, [2.5, 7.0])]
+    assert len(runs) == 2 and worker.stats.uncharted == 2 and worker.stats.processed == 2
+    assert len(worker.stats.compute_ms) == 2  # the timings are the charts' only
+
+
 def test_a_fast_model_runs_inline_a_slow_one_on_the_thread(tmp_path):
     model = load_model(make_model_dir(tmp_path / "m"), MESH)
     assert 0 < model.run_ms < 1.0  # the fixture network is tiny

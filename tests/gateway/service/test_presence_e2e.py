@@ -40,6 +40,8 @@ def test_occupancy_through_the_gateway_with_a_measured_empty_room(walk_with_empt
     assert changes["detected"] == changes["true"], summary  # no flapping
     assert changes["max_delay_s"] <= 1.0, summary
     assert summary["presence_seconds_right"] >= 0.97, summary
+    # the room is empty for 45 of the 60 s (the 5 s capture included): those frames cost no chart
+    assert 0.70 * summary["frames"] <= summary["uncharted"] <= 0.80 * summary["frames"], summary
     # captured with the presence background, then kept up to date while empty
     assert summary["chart_background"] in ("captured", "learnt") and summary["mae_m"] <= 0.35, summary
 
