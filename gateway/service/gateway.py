@@ -1,6 +1,7 @@
 """The gateway service: epochs in, positions out, to every listener and to the database.
 
-    epoch source --on_epoch--> InferenceWorker (thread, newest epoch wins) --> PositionEstimator
+    epoch source --on_epoch--> InferenceWorker (inline, or a thread where the newest epoch wins):
+        RoomMonitor (anyone there?) --> the chart, only if so --> PositionEstimator
         --> call_soon_threadsafe --> Bus (one bounded queue per client) --> /ws, SSE
                                  \\-> PositionLog (batched, written off the loop)
     epoch source --on_event--> MeshEventLog (node and link state changes)
