@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import signal
 import sys
-import threading
+import time
 
 import click
 
@@ -40,10 +40,14 @@ def emulate(scenario: str, person: str, seed: int, host: str, port_base: int, tr
         raise click.BadParameter(f"{port_base} + node ids exceed 65535", param_hint="--port-base")
     mesh = EmulatedMesh(scenario, person, seed, list(faults), truth_out=truth_out, session=session, others=others,
                         absent_fraction=absent_fraction)
-    stop = threading.Event()
+    # The handler only records the signal; the main thread looks every 0.1 s. Setting a
+    # threading.Event from a handler can deadlock: the handler runs in the main thread, which may
+    # hold the Event's own lock at that moment (inside `Event.wait`), as a Ctrl-C right after start
+    # once did (the emulator never exited).
+    signals: list[int] = []
 
     def on_signal(signum, frame) -> None:  # noqa: ARG001
-        stop.set()
+        signals.append(signum)
 
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
@@ -52,7 +56,9 @@ def emulate(scenario: str, person: str, seed: int, host: str, port_base: int, tr
             click.echo(f"node {i}: {target}")
         click.echo("emulating; stop with Ctrl-C or SIGTERM", err=True)
         sys.stdout.flush()
-        stop.wait(seconds)
+        deadline = None if seconds is None else time.monotonic() + seconds
+        while not signals and (deadline is None or time.monotonic() < deadline):
+            time.sleep(0.1 if deadline is None else max(0.0, min(0.1, deadline - time.monotonic())))
     finally:
         mesh.stop()
         for s, h in old.items():
