@@ -122,7 +122,7 @@ class Gateway:
         self.started_monotonic = time.monotonic()
         self.positions_published = 0
         self.nonfinite_charts = 0
-        self._epoch_presence: tuple[Epoch, PresenceState] | None = None  # `_presence_first`'s, for `_on_result`
+        self._presence: PresenceState = ALWAYS_PRESENT  # `_presence_first`'s word on the epoch in hand
         self._occupancy_change_due = False  # an occupancy change not yet published
         self._loop: asyncio.AbstractEventLoop | None = None
         self._tasks: list[asyncio.Task] = []
@@ -242,22 +242,16 @@ class Gateway:
     def _presence_first(self, epoch: Epoch) -> bool:
         """Inference thread, before the chart: is anyone there? An empty room's position is not
         reported, so its chart is not computed (`InferenceWorker` `wants_chart`)."""
-        presence = self._presence_of(epoch)
-        self._epoch_presence = (epoch, presence)
-        return presence.present
-
-    def _presence_of(self, epoch: Epoch) -> PresenceState:
         presence = self.room.update(epoch) if self.settings.presence_detection else ALWAYS_PRESENT
         if presence.changed:  # reported with this epoch's position, or the next one published
             self._occupancy_change_due = True
-        return presence
+        self._presence = presence  # for `_on_result`, which the worker calls next for this epoch
+        return presence.present
 
     def _on_result(self, epoch: Epoch, chart: np.ndarray | None, model: LoadedModel, t_done: float) -> None:
         """Inference thread: chart -> position -> JSON text, handed to the loop. `chart` is None
         when nobody is there (`_presence_first`)."""
-        seen = self._epoch_presence
-        self._epoch_presence = None
-        presence = seen[1] if seen is not None and seen[0] is epoch else self._presence_of(epoch)
+        presence = self._presence
         if chart is not None and not np.isfinite(chart).all():
             self.nonfinite_charts += 1
             return
