@@ -22,9 +22,8 @@ from onnx import TensorProto as TP
 from onnx import helper as h
 from onnx import numpy_helper as nh
 
-from models.background import PAD_FACTOR, align_reports
+from models.background import align_reports, shift_spectra
 from models.onnx_session import SessionConfig, make_session
-from pcc.constants import FP_INDEX_SCALE
 
 OUT = Path("build/onnx-preprocessing")
 L, T, N = 14, 90, 256  # links, taps, and the transform length (a power of two >= 2T - 1)
@@ -58,19 +57,9 @@ OPS = [  # (operator, inputs, outputs, attributes): the graph, in order
 ]
 
 
-def shift_spectra_on(n_fft: int) -> np.ndarray:
-    """(64, n_fft, 2) float32: models/background.shift_spectra's kernels, on n_fft points."""
-    frac = np.arange(FP_INDEX_SCALE) / FP_INDEX_SCALE
-    impulse = np.fft.ifft(np.exp(2j * np.pi * frac[:, None] * np.fft.fftfreq(PAD_FACTOR * T)[None]), axis=-1)
-    lags = np.arange(-(T - 1), T)
-    kernel = np.zeros((FP_INDEX_SCALE, n_fft), complex)
-    kernel[:, lags % n_fft] = impulse[:, lags % (PAD_FACTOR * T)]
-    spectra = np.fft.fft(kernel, axis=-1)
-    return np.stack([spectra.real, spectra.imag], -1).astype(np.float32)
-
-
 def build_graph(background: np.ndarray, scale: float, clip: float, first_path_tap: int) -> onnx.ModelProto:
-    consts = {"K": shift_spectra_on(N), "bg_re": background.real.astype(np.float32),
+    spectra = shift_spectra(T, N)
+    consts = {"K": np.stack([spectra.real, spectra.imag], -1).astype(np.float32), "bg_re": background.real.astype(np.float32),
               "bg_im": background.imag.astype(np.float32), "pads": np.array([0, 0, 0, 0, N - T, 0], np.int64),
               "ax0": np.array([0], np.int64), "ax1": np.array([1], np.int64), "ax2": np.array([2], np.int64),
               "s0": np.array([0], np.int64), "sT": np.array([T], np.int64), "sp11": np.array([1, 1], np.int64),

@@ -28,11 +28,12 @@ import numpy as np
 from pcc.constants import FP_INDEX_SCALE  # FP_INDEX is 10.6 fixed point
 
 PAD_FACTOR = 4  # the shift is defined as an FFT phase ramp on 4x the window, so it does not wrap the tail round
-_SHIFT_SPECTRA: dict[int, np.ndarray] = {}  # n_taps -> (FP_INDEX_SCALE, 2 * n_taps - 1 rounded up) spectra
+_SHIFT_SPECTRA: dict[tuple[int, int], np.ndarray] = {}  # (n_taps, n_fft) -> (FP_INDEX_SCALE, n_fft) spectra
 
 
-def shift_spectra(n_taps: int) -> np.ndarray:
-    """(64, n_fft) spectra of the 64 fractional shifts FP_INDEX can report, computed once.
+def shift_spectra(n_taps: int, n_fft: int | None = None) -> np.ndarray:
+    """(64, n_fft) spectra of the 64 fractional shifts FP_INDEX can report, computed once;
+    `n_fft` (at least 2 * n_taps - 1) defaults to 2 * n_taps.
 
     The shift is the phase ramp `exp(2j pi frac k)` on the FFT of the window zero-padded to 4x
     its length, keeping the first `n_taps` outputs: a circular convolution on 4 * n_taps points of
@@ -40,16 +41,18 @@ def shift_spectra(n_taps: int) -> np.ndarray:
     2 * n_taps points, give the same outputs (to 1e-16; tests/models/test_background.py) from two
     transforms half as long, and the ramps' exponentials are not taken per frame: both were most of
     the gateway's cost per frame (issue 17)."""
-    spectra = _SHIFT_SPECTRA.get(n_taps)
+    n_fft = 2 * n_taps if n_fft is None else int(n_fft)
+    if n_fft < 2 * n_taps - 1:
+        raise ValueError(f"the shift of a {n_taps}-tap window needs at least {2 * n_taps - 1} points, got {n_fft}")
+    spectra = _SHIFT_SPECTRA.get((n_taps, n_fft))
     if spectra is None:
         frac = np.arange(FP_INDEX_SCALE) / FP_INDEX_SCALE
         ramps = np.exp(2j * np.pi * frac[:, None] * np.fft.fftfreq(PAD_FACTOR * n_taps)[None])
         impulse = np.fft.ifft(ramps, axis=-1)  # (64, 4T): the shift's kernel at every lag mod 4T
-        n_fft = 2 * n_taps
         lags = np.arange(-(n_taps - 1), n_taps)
         kernel = np.zeros((FP_INDEX_SCALE, n_fft), np.complex128)
         kernel[:, lags % n_fft] = impulse[:, lags % (PAD_FACTOR * n_taps)]
-        spectra = _SHIFT_SPECTRA[n_taps] = np.fft.fft(kernel, axis=-1)
+        spectra = _SHIFT_SPECTRA[(n_taps, n_fft)] = np.fft.fft(kernel, axis=-1)
     return spectra
 
 
