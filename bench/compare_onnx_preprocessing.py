@@ -7,8 +7,8 @@ convolution on 256 points, first-path phase, unit energy, empty-room residual, s
 opset-17 ONNX graph (`DFT` and elementwise operators), checks it against numpy's
 (`models.background.align_reports`), and times both on one frame, one thread. A measurement of an
 alternative, not product code: the gateway's preprocessing stays the numpy one shared with training.
-Last result (docs/api.md "Third pass"): 365 us in onnxruntime against 189 us in numpy, the two
-DFTs 247 us of it (profiled, which adds its own cost to every operator).
+Last result (docs/api.md "Third pass"): 379 us in onnxruntime against 199 us in numpy, the two
+DFTs 254 us of it (profiled, which adds its own cost to every operator).
 """
 import collections
 import json
