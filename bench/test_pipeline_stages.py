@@ -11,6 +11,13 @@ empty-room learning, the position estimator, the JSON text and the publishing. B
 same run: the bare onnxruntime call on the same preprocessed frames, so the network's share can be
 read against what it costs alone (cache effects make it dearer inside the pipeline). A timer costs
 about half a microsecond a call, so the replay itself runs a little slower than without them.
+
+`ceilings` answers the question the stage table leaves: what would a stage in a compiled kernel
+buy at most? It replays the recording again with the stages served from a cache filled by an
+earlier pass of the same replay (a dictionary lookup a frame, the cost of a kernel that takes no
+time): first the preprocessing, then the presence detector too, then the network as well, which
+leaves the glue alone (ring buffer, estimator, JSON, bus and the replay's own loop). Without
+timers, against the bare call of the same run.
 """
 
 from __future__ import annotations
@@ -90,6 +97,67 @@ def stage_figures(recording: Path, model: Path | None = None) -> dict:
             "bare_fps": bare["bare_fps"], "bare_us": round(1e6 / bare["bare_fps"], 1), "stages_us": us}
 
 
+CEILINGS = (  # (label, what is served from the cache): each row adds one stage to the previous
+    ("nothing (as shipped)", ()),
+    ("preprocessing", ("epoch_tensor",)),
+    ("preprocessing and presence", ("epoch_tensor", "presence")),
+    ("preprocessing, presence and network (the glue alone)", ("epoch_tensor", "presence", "epoch_chart")),
+)
+
+
+def ceilings(recording: Path, model: Path | None = None) -> dict:
+    """Replay frames/s and latency with stages served from a cache (module docstring), and the
+    bare call in the same run: the most a compiled kernel for those stages could give."""
+    import gateway.replay_cli as replay_cli
+    from bench.test_quantized import bare_fps
+    from gateway.service.gateway import find_default_model
+    from gateway.service.inference import LoadedModel
+    from gateway.service.room import RoomMonitor
+
+    model = model or find_default_model()
+    targets = {"epoch_tensor": (LoadedModel, "epoch_tensor"), "epoch_chart": (LoadedModel, "epoch_chart"),
+               "presence": (RoomMonitor, "update")}
+    rows = []
+    for label, cached in CEILINGS:
+        caches: dict[str, dict] = {name: {} for name in cached}
+        originals = {name: getattr(*targets[name]) for name in cached}
+        for name in cached:
+            setattr(*targets[name], _served_from(originals[name], caches[name]))
+        try:
+            # the first pass fills the caches (and warms everything up); the second is the figure
+            for _ in range(2 if cached else 1):
+                result = asyncio.run(replay_cli.replay_recording(recording, model, None, quiet=True))
+        finally:
+            for name in cached:
+                setattr(*targets[name], originals[name])
+        rows.append({"served_from_cache": label, "replay_fps": result["fps"],
+                     "latency_ms_p50": result["latency_ms_p50"], "latency_ms_p99": result["latency_ms_p99"]})
+    bare = bare_fps(model, recording)
+    for row in rows:
+        row["replay_over_bare"] = round(row["replay_fps"] / bare["bare_fps"], 3)
+    return {"bare_fps": bare["bare_fps"], "rows": rows}
+
+
+def _served_from(fn, cache: dict):
+    """`fn(self, epoch)` computed once per superframe and then looked up."""
+    @functools.wraps(fn)
+    def served(self, epoch):
+        value = cache.get(epoch.seq)
+        if value is None:
+            value = cache[epoch.seq] = fn(self, epoch)
+        return value
+    return served
+
+
+def _print_ceilings(figures: dict) -> None:
+    rows = [f"| {r['served_from_cache']} | {r['replay_fps']} | {r['replay_over_bare']} | "
+            f"{r['latency_ms_p50']} / {r['latency_ms_p99']} |" for r in figures["rows"]]
+    print(f"\nbare call {figures['bare_fps']} frames/s in the same run\n"
+          "| served from a cache | replay frames/s | replay / bare | p50 / p99 ms |\n| --- | --- | --- | --- |\n"
+          + "\n".join(rows))
+    print(json.dumps(figures))
+
+
 def _print(figures: dict) -> None:
     rows = [f"| {label} | {value} |" for label, value in figures["stages_us"].items()]
     print(f"\n{figures['frames']} frames, replay {figures['replay_fps']} frames/s, bare call {figures['bare_fps']}/s "
@@ -113,5 +181,22 @@ def test_where_a_frame_goes(tmp_path):
     assert stages["preprocessing"] + stages["network"] + stages["presence (all)"] <= stages["on_epoch (all of the service)"]
 
 
+@pytest.mark.slow
+def test_what_a_compiled_kernel_could_buy(tmp_path):
+    from gateway.service.gateway import find_default_model
+    from tests.support.require import require
+
+    require("shipped model", find_default_model() is not None, "make model writes models/pretrained/")
+    from bench.test_quantized import _simulate
+
+    figures = ceilings(_simulate(tmp_path / "P1.h5", "P1", 1, 1.0))
+    _print_ceilings(figures)
+    fps = [row["replay_fps"] for row in figures["rows"]]
+    # each stage taken out of the frame's time makes the replay faster
+    assert fps[0] < fps[1] < fps[2] < fps[3]
+
+
 if __name__ == "__main__":
-    _print(stage_figures(Path(sys.argv[1]), Path(sys.argv[2]) if len(sys.argv) > 2 else None))
+    recording, model = Path(sys.argv[1]), Path(sys.argv[2]) if len(sys.argv) > 2 else None
+    _print(stage_figures(recording, model))
+    _print_ceilings(ceilings(recording, model))
