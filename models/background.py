@@ -105,6 +105,10 @@ class BackgroundMean:
         ok = np.isfinite(aligned).all(axis=-1)
         if usable is not None:
             ok &= np.asarray(usable, bool)
+        if len(aligned) == 1 and ok.all():  # one whole frame (the gateway's case): the same sum, 5 numpy calls fewer
+            self.total += aligned[0]
+            self.counts += 1
+            return
         self.total += np.where(ok[..., None], aligned, 0).sum(axis=0)
         self.counts += ok.sum(axis=0)
 

@@ -13,7 +13,10 @@ without it). So the gateway measures its own, in two ways:
   the first block after someone leaves is dropped, because presence is decided up to a second
   late: the frames just before an entry and just after an exit may hold the person. Joined blocks
   form a running mean with time constant `TAU_S`, so the background follows a slow drift
-  (temperature, a moved chair) without forgetting the room in one quiet minute.
+  (temperature, a moved chair) without forgetting the room in one quiet minute. Only every
+  `LEARN_EVERY_FRAMES`th empty superframe is aligned and summed: aligning a frame costs as much
+  as its chart, an empty room is most of a home's day, and 25 ms apart two empty frames differ
+  only by receiver noise, so the learnt mean is as good from a quarter of them (issue 17).
 
 Until one of them is known the model's training-day background is used (`/health` says which).
 The background is kept in the data directory (`empty_room_complex.npz`), so a restart keeps it.
@@ -37,6 +40,9 @@ TAU_S = 120.0  # running mean of the joined blocks
 MIN_LEARNT_S = 4.0  # empty seconds learnt before the room's background replaces the model's (5 s captured: 0.20 m)
 SAVE_EVERY_S = 60.0  # a learnt background is written at most this often
 FULL_WEIGHT = round(TAU_S / BLOCK_S)
+#: learning takes one empty superframe in this many (10 a second at 40 Hz: 20 a block); a
+#: capture takes every one, since the operator keeps the room empty only for a few seconds
+LEARN_EVERY_FRAMES = 4
 
 
 class ChartBackground:
@@ -77,7 +83,8 @@ class ChartBackground:
             # after someone left; not after presence learnt a static spell as the empty room
             self._drop_next = self._drop_next or empty is False
             return
-        self._block.add(self.aligned(epoch), epoch.link_mask)
+        if self._block_n % LEARN_EVERY_FRAMES == 0:
+            self._block.add(self.aligned(epoch), epoch.link_mask)
         self._block_n += 1
         if self._block_n < self.block_frames:
             return

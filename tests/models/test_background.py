@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from models.background import align_reports, empty_room_background, residual_magnitude
+from models.background import BackgroundMean, align_reports, empty_room_background, residual_magnitude
 from simulator import simulate_recording
 from tests.support.real_dw1000 import LOS, load_capture
 
@@ -97,3 +97,23 @@ def test_the_shift_on_twice_the_window_equals_its_definition_on_four_times():
     assert not got[1, 2].any()
     one = align_reports(cir[0, 3], fp[0, 3], FIRST)  # a single report, as the gateway may align it
     assert np.abs(one - want[0, 3]).max() < 1e-13
+
+
+
+def test_a_background_summed_frame_by_frame_is_the_one_summed_at_once():
+    """The gateway adds one frame at a time (with a short cut for a whole frame), training adds
+    chunks: the same counts, and the same sums to rounding, lost and non-finite reports left out."""
+    rng = np.random.default_rng(5)
+    aligned = rng.normal(size=(30, 4, 9)) + 1j * rng.normal(size=(30, 4, 9))
+    aligned[3, 1, 2] = np.nan  # a non-finite report
+    usable = np.ones((30, 4), bool)
+    usable[7, 0] = usable[8] = False  # a lost report, a lost frame
+    at_once, by_frame = BackgroundMean((4, 9)), BackgroundMean((4, 9))
+    at_once.add(aligned, usable)
+    expected = np.zeros((4, 9), complex)
+    for frame, ok in zip(aligned, usable, strict=True):
+        by_frame.add(frame, ok)
+        expected += np.where((ok & np.isfinite(frame).all(-1))[:, None], frame, 0)  # the definition, in order
+    assert list(at_once.counts) == list(by_frame.counts) == [28, 28, 29, 29]
+    np.testing.assert_array_equal(by_frame.total, expected)
+    np.testing.assert_allclose(at_once.total, expected, rtol=1e-13)

@@ -8,7 +8,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from gateway.service.chart_background import BLOCK_S, MIN_LEARNT_S, ChartBackground
+from gateway.service.chart_background import BLOCK_S, LEARN_EVERY_FRAMES, MIN_LEARNT_S, ChartBackground
 from models.background import align_reports
 
 RATE_HZ = 40.0
@@ -51,6 +51,25 @@ def test_learnt_once_enough_empty_seconds_have_been_confirmed():
     feed(bg, 2 * BLOCK_S)
     assert bg.source == "learnt" and bg.version >= 1
     np.testing.assert_allclose(bg.background, EXPECTED, atol=0.01)
+
+
+def test_learning_aligns_one_empty_frame_in_four_and_a_capture_every_one(monkeypatch):
+    """Aligning a frame costs as much as its chart: an empty room, most of the day, learns from a
+    quarter of its frames; the operator's short capture takes them all."""
+    bg = tracker()
+    aligned = []
+    real = bg.aligned
+    monkeypatch.setattr(bg, "aligned", lambda epoch: aligned.append(epoch) or real(epoch))
+    feed(bg, MIN_LEARNT_S + 2 * BLOCK_S)
+    n_frames = round((MIN_LEARNT_S + 2 * BLOCK_S) * RATE_HZ)
+    assert LEARN_EVERY_FRAMES == 4 and len(aligned) == n_frames // LEARN_EVERY_FRAMES
+    assert bg.source == "learnt"
+    np.testing.assert_allclose(bg.background, EXPECTED, atol=0.01)
+    aligned.clear()
+    bg.start_capture()
+    feed(bg, 1.0, empty=False)
+    bg.finish_capture()
+    assert len(aligned) == round(RATE_HZ) and bg.source == "captured"
 
 
 def test_after_presence_learnt_its_empty_room_no_block_is_dropped():
