@@ -21,6 +21,7 @@ from pathlib import Path
 
 import click
 import numpy as np
+import orjson
 
 from pcc.constants import WINDOW_TAPS
 from pcc.errors import UserError
@@ -149,7 +150,7 @@ async def replay_recording(path: Path, model_dir: Path | None, speed: float | No
             while True:
                 text = await sub.get()
                 now = time.monotonic()
-                p = json.loads(text)
+                p = orjson.loads(text)  # a fifth of json.loads's cost: this loop is replay's, not the gateway's
                 latencies.append((now - p["t_report_mono"]) * 1e3)
                 positions[p["seq"]] = (p["x"], p["y"])
                 present[p["seq"]] = bool(p.get("present", True))
