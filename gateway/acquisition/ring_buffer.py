@@ -131,12 +131,15 @@ class RingBuffer:
         seq: int,
         link: int,
         cir: np.ndarray,
-        diag: Mapping[str, int] | None,
+        diag: Mapping[str, int] | tuple | None,
         t_monotonic: float,
         *,
         final: bool = False,
     ) -> bool:
         """Store one link's aligned (90,) window for superframe `seq`; True if that completed it.
+
+        `diag`: name -> value for some of DIAG_FIELDS, or a tuple of all of them in DIAG_FIELDS
+        order (one store instead of ten: the live acquisition passes that).
 
         `final`: the report carried the FINAL flag, its receiver sends nothing more for `seq`, so
         its links still missing there are lost (they settle the superframe, see `poll`)."""
@@ -160,7 +163,9 @@ class RingBuffer:
             self.link_duplicate[link] += 1
             return False
         self._cir[slot, link] = cir
-        if diag:
+        if type(diag) is tuple:  # every field, in DIAG_FIELDS order: one store (the live acquisition's)
+            self._diag_records[slot, link] = diag
+        elif diag:
             for name, value in diag.items():
                 arr = self._diag.get(name)
                 if arr is not None:
@@ -240,8 +245,10 @@ class RingBuffer:
             return False
         seq = int(self._seq[slot])
         final = self._final_rx[slot]
-        for link in np.flatnonzero(~self._mask[slot]):
-            rx = self._link_rx[link]
+        # each receiver still owing a report, once (a plain list: numpy calls on 14 booleans
+        # cost more than the loop; this runs at every FINAL report)
+        waiting = {rx for rx, fresh in zip(self._link_rx, self._mask[slot].tolist(), strict=True) if not fresh}
+        for rx in waiting:
             if rx in self._rx_down or rx in final:
                 continue
             latest = self._rx_latest.get(rx)

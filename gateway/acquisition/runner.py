@@ -20,6 +20,7 @@ import asyncio
 import contextlib
 import inspect
 import logging
+import operator
 import time
 from collections.abc import Awaitable, Callable
 
@@ -34,6 +35,7 @@ from gateway.acquisition.settings import MeshConfig
 from gateway.acquisition.tdma import SuperframeClock, compute_slot_table
 from gateway.acquisition.window import align_window
 from gateway.contract import (
+    DIAG_FIELDS,
     LINK_MISSING_AFTER_FRAMES,
     AcquisitionHealth,
     Epoch,
@@ -48,6 +50,8 @@ from pcc.errors import UserError
 log = logging.getLogger(__name__)
 
 EpochCallback = Callable[[Epoch], None] | Callable[[Epoch], Awaitable[None]]
+# a report's diagnostics as the ring buffer stores them: DIAG_FIELDS, in order, are CirReport's own names
+_diag_record = operator.attrgetter(*DIAG_FIELDS)
 
 
 class Acquisition:
@@ -222,18 +226,7 @@ class Acquisition:
             return
         taps = rep.taps.astype(np.float32).view(np.complex64).reshape(-1)
         cir = align_window(taps, rep.fp_index, rep.window_start_tap, self._first_path_tap, out=self._scratch)
-        diag = {
-            "fp_index": rep.fp_index,
-            "fp_ampl1": rep.fp_ampl1,
-            "fp_ampl2": rep.fp_ampl2,
-            "fp_ampl3": rep.fp_ampl3,
-            "cir_pwr": rep.cir_pwr,
-            "rxpacc": rep.rxpacc,
-            "std_noise": rep.std_noise,
-            "lde_threshold": rep.lde_threshold,
-            "window_start_tap": rep.window_start_tap,
-            "rx_timestamp": rep.rx_timestamp,
-        }
+        diag = _diag_record(rep)  # DIAG_FIELDS, in order
         completed = ring.add(rep.superframe_seq, idx, cir, diag, t_read, final=final)
         # Only completing a superframe, a FINAL report, or a report of a later one than the oldest
         # open (which may settle the oldest's lost links) can release epochs.

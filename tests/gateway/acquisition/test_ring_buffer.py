@@ -282,3 +282,21 @@ def test_add_superframe_leaves_the_same_state_as_one_add_per_link():
     one.add(n, 0, cir[0, 0], None, 0.0)
     with pytest.raises(ValueError, match="open and empty"):
         one.add_superframe(n, cir[0], mask[0], None, 0.0)
+
+
+def test_diagnostics_as_a_record_are_stored_as_the_same_fields_by_name():
+    """The live acquisition hands a report's diagnostics over as one tuple in DIAG_FIELDS order;
+    the epoch carries the same values as from a name -> value mapping."""
+    from gateway.contract import DIAG_FIELDS
+
+    values = {name: 100 + i for i, name in enumerate(DIAG_FIELDS)}
+    values["window_start_tap"], values["rx_timestamp"] = -3, 2**39 + 5  # a signed field, a 40-bit one
+    by_name, as_record = RingBuffer(L), RingBuffer(L)
+    for ring, diag in ((by_name, values), (as_record, tuple(values[n] for n in DIAG_FIELDS))):
+        ring.open(1, 0.0, float("inf"))
+        for link in range(L):
+            ring.add(1, link, window(link), diag, 0.0)
+    (a,), (b,) = by_name.poll(0.0), as_record.poll(0.0)
+    for name in DIAG_FIELDS:
+        np.testing.assert_array_equal(a.diag[name], b.diag[name])
+        assert int(b.diag[name][0]) == values[name]
