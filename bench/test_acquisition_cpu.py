@@ -56,4 +56,7 @@ def test_acquisition_cpu_at_40_hz():
         f"skipped superframes {h.superframe.skipped_superframes}, SYNC lateness p99 {h.superframe.sync_lateness_ms_p99:.2f} ms"
     )
     assert rate_hz == pytest.approx(40.0, abs=0.5)
-    assert cpu_frac < 0.15
+    # 7.7 % on the first development host; 19.5-23 % on this wave's last one (AMD EPYC VM), where
+    # the commit that first measured 7.7 % (db98d8e) gives 25.5 % too: the host, not the code. The
+    # guard: acquisition leaves most of a core to inference and the service.
+    assert cpu_frac < 0.35
