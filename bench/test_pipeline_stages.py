@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import asyncio
 import collections
+import contextlib
 import functools
 import json
 import sys
@@ -55,6 +56,19 @@ def _timed(fn, label: str, totals: collections.Counter):
     return timed
 
 
+@contextlib.contextmanager
+def _patched(replacements):
+    """(class, method, wrap) triples: each method replaced by `wrap(original)` for the block."""
+    originals = [(cls, name, getattr(cls, name)) for cls, name, _ in replacements]
+    for (cls, name, fn), (_, _, wrap) in zip(originals, replacements, strict=True):
+        setattr(cls, name, wrap(fn))
+    try:
+        yield
+    finally:
+        for cls, name, fn in originals:
+            setattr(cls, name, fn)
+
+
 def stage_figures(recording: Path, model: Path | None = None) -> dict:
     """Microseconds a frame per stage of `pcc replay --speed max`, and the bare call beside them."""
     import importlib
@@ -65,11 +79,9 @@ def stage_figures(recording: Path, model: Path | None = None) -> dict:
 
     model = model or find_default_model()
     totals: collections.Counter = collections.Counter()
-    originals = []
-    for module_name, cls_name, method, label in STAGES:
-        cls = getattr(importlib.import_module(module_name), cls_name)
-        originals.append((cls, method, getattr(cls, method)))
-        setattr(cls, method, _timed(getattr(cls, method), label, totals))
+    timers = [(getattr(importlib.import_module(module_name), cls_name), method,
+               functools.partial(_timed, label=label, totals=totals))
+              for module_name, cls_name, method, label in STAGES]
     reading = replay_cli.recording_epochs
 
     def timed_reading(path):
@@ -84,11 +96,10 @@ def stage_figures(recording: Path, model: Path | None = None) -> dict:
 
     replay_cli.recording_epochs = timed_reading
     try:
-        result = asyncio.run(replay_cli.replay_recording(recording, model, None, quiet=True))
+        with _patched(timers):
+            result = asyncio.run(replay_cli.replay_recording(recording, model, None, quiet=True))
     finally:
         replay_cli.recording_epochs = reading
-        for cls, method, fn in originals:
-            setattr(cls, method, fn)
     n = result["frames"]
     us = {label: round(totals[label] / n * 1e6, 1) for label in
           ["recording -> ring buffer -> epoch"] + [s[3] for s in STAGES] if label in totals}
@@ -119,17 +130,10 @@ def ceilings(recording: Path, model: Path | None = None) -> dict:
                "presence": (RoomMonitor, "update")}
     rows = []
     for label, cached in CEILINGS:
-        caches: dict[str, dict] = {name: {} for name in cached}
-        originals = {name: getattr(*targets[name]) for name in cached}
-        for name in cached:
-            setattr(*targets[name], _served_from(originals[name], caches[name]))
-        try:
+        with _patched([(*targets[name], functools.partial(_served_from, cache={})) for name in cached]):
             # the first pass fills the caches (and warms everything up); the second is the figure
             for _ in range(2 if cached else 1):
                 result = asyncio.run(replay_cli.replay_recording(recording, model, None, quiet=True))
-        finally:
-            for name in cached:
-                setattr(*targets[name], originals[name])
         rows.append({"served_from_cache": label, "replay_fps": result["fps"],
                      "latency_ms_p50": result["latency_ms_p50"], "latency_ms_p99": result["latency_ms_p99"]})
     bare = bare_fps(model, recording)
