@@ -33,9 +33,17 @@ system-deps:
 demo: $(VENV)/.stamp-run
 	$(BIN)/pcc demo
 
+# The suite in two passes: first every test that asserts no wall-clock rate or deadline, on
+# TEST_WORKERS processes (pytest-xdist, a file's tests kept together on one worker), then the
+# `realtime` ones (40 Hz streams, deadlines, a browser following a walk) alone, so that nothing
+# competes with them for the CPU. The second pass runs even when the first fails.
+TEST_WORKERS ?= 2
 test: $(VENV)/.stamp-dev system-deps
 	$(BIN)/ruff check $(PY_SOURCES)
-	$(BIN)/python -m pytest -q --durations=25
+	@status=0; \
+	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadfile -m "not slow and not realtime" --durations=15 || status=$$?; \
+	$(BIN)/python -m pytest -q -m "realtime and not slow" --durations=10 || status=$$?; \
+	exit $$status
 
 bench: $(VENV)/.stamp-dev
 	$(BIN)/python -m pytest -q -m slow -s bench tests

@@ -16,7 +16,7 @@ from firmware_protocol import messages as m
 
 from .gateway_client import TestGateway
 
-pytestmark = pytest.mark.timeout(90)
+pytestmark = [pytest.mark.timeout(90), pytest.mark.realtime]  # realtime: `make test` runs it alone
 ROOT = Path(__file__).resolve().parents[2]
 
 

@@ -15,7 +15,7 @@ from simulator import MeshSimulator, load_person, load_scenario
 
 from .gateway_client import LINKS, TestGateway
 
-pytestmark = pytest.mark.timeout(60)
+pytestmark = [pytest.mark.timeout(60), pytest.mark.realtime]  # realtime: `make test` runs it alone
 
 RECEIVERS = {r: sorted(int(link.split("-")[0]) for link in LINKS if int(link.split("-")[1]) == r) for r in range(6)}
 

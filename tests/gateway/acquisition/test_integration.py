@@ -22,7 +22,7 @@ from models.preprocessing import CirPreprocessor
 from simulator import load_scenario
 from tests.support.emulate_proc import emulate
 
-pytestmark = pytest.mark.timeout(120)
+pytestmark = [pytest.mark.timeout(120), pytest.mark.realtime]  # realtime: `make test` runs it alone
 
 
 class StateLog:

@@ -10,6 +10,8 @@ from firmware_protocol.emulator import EmulatedMesh
 from gateway.acquisition.runner import Acquisition
 from gateway.acquisition.settings import load_mesh_config
 
+pytestmark = pytest.mark.realtime  # wall-clock rates and deadlines: `make test` runs it alone
+
 
 @pytest.mark.timeout(60)
 def test_acquisition_over_ptys():

@@ -16,6 +16,8 @@ from pcc.cli import main
 from pcc.dataset import read_meta, read_recording
 from tests.support.emulate_proc import REPO, emulate
 
+pytestmark = pytest.mark.realtime  # wall-clock rates and deadlines: `make test` runs it alone
+
 
 @pytest.mark.timeout(90)
 def test_record_until_ctrl_c(tmp_path):

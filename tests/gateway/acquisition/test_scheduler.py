@@ -14,6 +14,8 @@ from gateway.acquisition.settings import MeshConfig, load_mesh_config
 from gateway.acquisition.tdma import SlotTableError, SuperframeClock, compute_slot_table
 from pcc.errors import UserError
 
+pytestmark = pytest.mark.realtime  # wall-clock rates and deadlines: `make test` runs it alone
+
 
 def test_default_table_one_slot_per_transmitter_in_the_period():
     cfg = MeshConfig()

@@ -15,6 +15,8 @@ from gateway.acquisition.settings import DEFAULT_LINKS, MeshConfig, load_mesh_co
 from gateway.acquisition.tdma import compute_slot_table
 from tests.support.peer_node import PeerNode
 
+pytestmark = pytest.mark.realtime  # wall-clock rates and deadlines: `make test` runs it alone
+
 
 @pytest.fixture
 def peers():

@@ -13,6 +13,8 @@ import pytest
 from tests.support.browser import browser, new_page  # noqa: F401  (fixture)
 from tests.support.gateway import LiveServer, epoch_at, make_model_dir
 
+pytestmark = pytest.mark.realtime  # wall-clock rates and deadlines: `make test` runs it alone
+
 M = [[0.5, 0.0, 1.0], [0.0, 0.5, 1.0]]
 
 

@@ -19,6 +19,8 @@ from tests.support.browser import browser, click_room, give_token, new_page, scr
 from tests.support.procs import start_emulator, start_gateway, wait_for_position
 from tests.support.require import require
 
+pytestmark = pytest.mark.realtime  # wall-clock rates and deadlines: `make test` runs it alone
+
 TOKEN = "dash-token"
 ROOM = [[0, 0], [11, 0], [11, 8], [0, 8]]  # simulator/scenarios/office.toml
 WALK = [[3.4, 1.8], [8.4, 1.8], [8.4, 5.8], [3.4, 5.8]]

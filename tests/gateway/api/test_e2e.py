@@ -17,6 +17,8 @@ from tests.support.gateway import make_model_dir
 from tests.support.procs import start_emulator, start_gateway, wait_for_position
 from tests.support.require import require
 
+pytestmark = pytest.mark.realtime  # wall-clock rates and deadlines: `make test` runs it alone
+
 WINDOW_S = 3.0
 
 

@@ -24,6 +24,8 @@ from tests.support.broker import MOSQUITTO_HOW, Mosquitto, Recorder, mosquitto_b
 from tests.support.procs import start_emulator, start_gateway, wait_for_position
 from tests.support.require import require
 
+pytestmark = pytest.mark.realtime  # wall-clock rates and deadlines: `make test` runs it alone
+
 #: above this live error the shipped model does not fit the emulator (it needs `make model`)
 MODEL_MAE_LIMIT_M = 0.5
 

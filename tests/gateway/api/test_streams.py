@@ -19,6 +19,8 @@ from websockets.sync.client import connect
 from gateway.service.bus import Bus
 from tests.support.gateway import epoch_at, wait_until
 
+pytestmark = pytest.mark.realtime  # wall-clock rates and deadlines: `make test` runs it alone
+
 
 def _pace(server, n, rate_hz, start_seq=1, block=False):
     """Feed n epochs at rate_hz on absolute deadlines (as the acquisition would)."""

@@ -19,7 +19,7 @@ from gateway.service.mqtt import MqttPublisher
 from gateway.service.mqtt_settings import MqttSettings
 from tests.support.broker import Recorder, retained
 
-pytestmark = pytest.mark.asyncio
+pytestmark = [pytest.mark.asyncio, pytest.mark.realtime]  # realtime: `make test` runs it alone
 GW = "gw1"
 BASE = f"pcc/{GW}"
 DISCOVERY = f"homeassistant/device/{GW}/config"
