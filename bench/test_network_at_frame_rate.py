@@ -9,8 +9,9 @@ things in between (the gateway's own fan-out, the acquisition, other processes),
 finds its working set evicted. Issue 17's live target (p50 0.5 ms from last report to position)
 includes that call, so its cost paced at 40 Hz is a floor that no amount of work on the glue
 around it can go under. Three ways to call the same session on the same preprocessed frames, in
-one run: back to back; one call every 25 ms with the core idle between; one call every 25 ms with
-`SWEEP_MB` of memory read and written between (a stand-in for the rest of the machine's work).
+one run: back to back (`bare_fps` of `bench/test_quantized.py`); `FRAMES` calls one every 25 ms
+with the core idle between; as many with `SWEEP_MB` of memory read and written between (a
+stand-in for the rest of the machine's work).
 """
 
 from __future__ import annotations
@@ -33,18 +34,17 @@ def _percentiles(ms: list[float]) -> dict:
 
 
 def network_at_frame_rate(recording: Path, model: Path | None = None, frames: int = FRAMES) -> dict:
-    from bench.test_quantized import served
+    from bench.test_quantized import bare_fps, served, warm_feeds
     from gateway.service.gateway import find_default_model
 
-    loaded, x = served(model or find_default_model(), recording)
+    model = model or find_default_model()
+    loaded, x = served(model, recording)
     io = loaded.info.io
-    feeds = [{io.input_name: x[i : i + 1]} for i in range(len(x))]
+    feeds = warm_feeds(loaded.session, io, x)
     run = loaded.session.run
     sweep = np.ones(SWEEP_MB * 2**20 // 8)
-    for f in feeds[:50]:
-        run([io.output_name], f)
 
-    def timed(paced: bool, between=None) -> list[float]:
+    def paced(between=None) -> list[float]:
         ms, next_t = [], time.perf_counter()
         for i in range(frames):
             if between is not None:
@@ -52,18 +52,18 @@ def network_at_frame_rate(recording: Path, model: Path | None = None, frames: in
             t0 = time.perf_counter()
             run([io.output_name], feeds[i % len(feeds)])
             ms.append((time.perf_counter() - t0) * 1e3)
-            if paced:
-                next_t += PERIOD_S
-                time.sleep(max(0.0, next_t - time.perf_counter()))
+            next_t += PERIOD_S
+            time.sleep(max(0.0, next_t - time.perf_counter()))
         return ms
 
     def sweep_memory() -> None:
         np.multiply(sweep, 1.0, out=sweep)
 
+    bare = bare_fps(model, recording, loaded_frames=(loaded, x))  # the bare call of bench/test_quantized.py
     return {
-        "back_to_back": _percentiles(timed(paced=False)),
-        "every_25_ms_idle_between": _percentiles(timed(paced=True)),
-        f"every_25_ms_{SWEEP_MB}_mb_swept_between": _percentiles(timed(paced=True, between=sweep_memory)),
+        "back_to_back": {"p50_ms": bare["bare_ms_p50"], "p99_ms": bare["bare_ms_p99"]},
+        "every_25_ms_idle_between": _percentiles(paced()),
+        f"every_25_ms_{SWEEP_MB}_mb_swept_between": _percentiles(paced(between=sweep_memory)),
     }
 
 

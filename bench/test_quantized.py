@@ -94,9 +94,7 @@ def bare_fps(model: Path, recording: Path, seconds: float = 3.0, config: Session
     loaded, x = loaded_frames or served(model, recording)
     session = loaded.session if config is None else make_session(loaded.path / loaded.info.onnx_file, config)
     io = loaded.info.io
-    frames = [{io.input_name: x[i : i + 1]} for i in range(len(x))]
-    for f in frames[:50]:
-        session.run([io.output_name], f)
+    frames = warm_feeds(session, io, x)
     times = []
     t_end = time.perf_counter() + seconds
     cpu_start = time.process_time()
@@ -109,6 +107,14 @@ def bare_fps(model: Path, recording: Path, seconds: float = 3.0, config: Session
     ms = np.asarray(times) * 1e3
     return {"bare_fps": round(len(ms) / (ms.sum() / 1e3), 1), "bare_ms_p50": round(float(np.percentile(ms, 50)), 4),
             "bare_ms_p99": round(float(np.percentile(ms, 99)), 4), "bare_cpu_ms": round(cpu_ms, 4)}
+
+
+def warm_feeds(session, io, x) -> list[dict]:
+    """One feed a preprocessed frame, after 50 warm-up calls of `session` on them."""
+    feeds = [{io.input_name: x[i : i + 1]} for i in range(len(x))]
+    for f in feeds[:50]:
+        session.run([io.output_name], f)
+    return feeds
 
 
 def batched_ms_per_frame(model: Path, recording: Path, batches=(1, 8, 32), seconds: float = 1.0) -> dict:
