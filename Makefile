@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 PIP := $(BIN)/python -m pip
 CONSTRAINTS := -c constraints.txt
-PY_SOURCES := pcc simulator firmware_protocol gateway models tests bench docker
+PY_SOURCES := pcc simulator firmware_protocol gateway runtime models tests bench docker setup.py
 
 .PHONY: demo test bench figures docker-test lint model experiments venv venv-dev system-deps clean
 

@@ -59,8 +59,8 @@ def _run(cmd: list[str], work: Path) -> str:
 
 @cache
 def _calibration_table(work: Path) -> dict[str, float]:
-    """`python -m simulator.calibration`: the simulated column of each row."""
-    out = _run([sys.executable, "-m", "simulator.calibration"], work)
+    """`python -m pcc.simulator.calibration`: the simulated column of each row."""
+    out = _run([sys.executable, "-m", "pcc.simulator.calibration"], work)
     rows = {}
     for line in out.splitlines():  # | statistic | 2m | 4.55m | 8.41m | LOS, all | sim LOS | blocked | sim blocked |
         cells = [c.strip() for c in line.strip().strip("|").split("|")]

@@ -11,7 +11,7 @@ empty room is taken away. The gateway already keeps an empty-room background per
 
 The test, kept apart from the product until it pays: for each session s (0 the training room,
 1-4 drawn days, as `pcc experiment environment`), an empty-room recording of that day gives the
-mean level-normalised magnitude (`models.preprocessing.link_unit_energy`); every recording of that
+mean level-normalised magnitude (`pcc.runtime.preprocessing.link_unit_energy`); every recording of that
 day is rewritten as `link_unit_energy(|cir|) - background + 1` (real, positive, so the default
 preprocessing sees it as a magnitude and keeps its sign). A `lite` chart is trained on P0
 (session 0) so rewritten, with the quick recipe of the experiments (4 epochs, lr 1e-3), and set
@@ -44,10 +44,10 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from models.background import align_reports, empty_room_background, residual_magnitude
-from models.evaluate import evaluate
-from models.preprocessing import link_unit_energy
-from models.robustness import pdr_validation_loss
+from pcc.models.evaluate import evaluate
+from pcc.models.robustness import pdr_validation_loss
+from pcc.runtime.background import align_reports, empty_room_background, residual_magnitude
+from pcc.runtime.preprocessing import link_unit_energy
 from tests.support.procs import run_pcc
 
 SESSIONS = (0, 1, 2, 3, 4)

@@ -5,7 +5,7 @@
 Builds the `complex_residual` preprocessing of models/pretrained (the FP_INDEX shift as a circular
 convolution on 256 points, first-path phase, unit energy, empty-room residual, scale, clip) as an
 opset-17 ONNX graph (`DFT` and elementwise operators), checks it against numpy's
-(`models.background.align_reports`), and times both on one frame, one thread. A measurement of an
+(`pcc.runtime.background.align_reports`), and times both on one frame, one thread. A measurement of an
 alternative, not product code: the gateway's preprocessing stays the numpy one shared with training.
 Last result (docs/api.md "Third pass"): 379 us in onnxruntime against 199 us in numpy, the two
 DFTs 254 us of it (profiled, which adds its own cost to every operator).
@@ -22,8 +22,8 @@ from onnx import TensorProto as TP
 from onnx import helper as h
 from onnx import numpy_helper as nh
 
-from models.background import align_reports, shift_spectra
-from models.onnx_session import SessionConfig, make_session
+from pcc.runtime.background import align_reports, shift_spectra
+from pcc.runtime.onnx_session import SessionConfig, make_session
 
 OUT = Path("build/onnx-preprocessing")
 L, T, N = 14, 90, 256  # links, taps, and the transform length (a power of two >= 2T - 1)

@@ -24,8 +24,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from models.evaluate import evaluate  # noqa: E402
-from models.robustness import concat_recordings, pdr_validation_loss, simulate_change  # noqa: E402
+from pcc.models.evaluate import evaluate  # noqa: E402
+from pcc.models.robustness import concat_recordings, pdr_validation_loss, simulate_change  # noqa: E402
 
 AUG = "gain,shift,noise"
 MANY_DAYS = tuple(s for s in range(19) if s not in (2, 5, 6))  # 16 days, none of the selection's or the tests'

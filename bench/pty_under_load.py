@@ -13,9 +13,9 @@ from __future__ import annotations
 import asyncio
 import sys
 
-from firmware_protocol.emulator import EmulatedMesh
-from gateway.acquisition.runner import Acquisition
-from gateway.acquisition.settings import load_mesh_config
+from pcc.firmware_protocol.emulator.mesh import EmulatedMesh
+from pcc.gateway.acquisition.runner import Acquisition
+from pcc.gateway.acquisition.settings import load_mesh_config
 
 
 def one_run(seconds: float = 2.0) -> list:

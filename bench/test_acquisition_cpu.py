@@ -16,8 +16,8 @@ import time
 
 import pytest
 
-from gateway.acquisition.runner import Acquisition
-from gateway.acquisition.settings import load_mesh_config
+from pcc.gateway.acquisition.runner import Acquisition
+from pcc.gateway.acquisition.settings import load_mesh_config
 from tests.support.emulate_proc import emulate
 
 DURATION_S = float(os.environ.get("PCC_BENCH_CPU_S", "60"))

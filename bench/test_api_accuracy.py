@@ -20,7 +20,7 @@ from pathlib import Path
 
 import pytest
 
-from gateway.service.gateway import find_default_model
+from pcc.gateway.service.gateway import find_default_model
 from tests.support.accuracy import live_accuracy, offline_evaluate, replay_json
 from tests.support.require import require
 

@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 import torch
 
-from models.networks import build_network, count_parameters
-from models.train import pcc_loss
+from pcc.models.networks import build_network, count_parameters
+from pcc.models.train import pcc_loss
 from tests.support.synth import make_recording
 
 REPO = Path(__file__).resolve().parents[1]

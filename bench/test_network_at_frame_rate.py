@@ -35,7 +35,7 @@ def _percentiles(ms: list[float]) -> dict:
 
 def network_at_frame_rate(recording: Path, model: Path | None = None, frames: int = FRAMES) -> dict:
     from bench.test_quantized import bare_fps, served, warm_feeds
-    from gateway.service.gateway import find_default_model
+    from pcc.gateway.service.gateway import find_default_model
 
     model = model or find_default_model()
     loaded, x = served(model, recording)

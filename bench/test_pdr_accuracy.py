@@ -20,12 +20,12 @@ import h5py
 import numpy as np
 import pytest
 
-from models.pdr.io import read_imu, write_imu
-from models.pdr.pipeline import estimate_velocity
-from models.pdr.resample import cir_activity
-from simulator import MeshSimulator, load_person, load_scenario
-from simulator.foot_imu import simulate_foot_imu
-from simulator.recording import start_time_s, write_simulation
+from pcc.models.pdr.io import read_imu, write_imu
+from pcc.models.pdr.pipeline import estimate_velocity
+from pcc.models.pdr.resample import cir_activity
+from pcc.simulator import MeshSimulator, load_person, load_scenario
+from pcc.simulator.foot_imu import simulate_foot_imu
+from pcc.simulator.recording import start_time_s, write_simulation
 from tests.support.walks import window_errors
 
 MINUTES = 5.0

@@ -34,14 +34,14 @@ from pathlib import Path
 import pytest
 
 STAGES = (  # (module, class, method, label): the hot path's stages, in the order a frame meets them
-    ("gateway.service.inference", "LoadedModel", "epoch_tensor", "preprocessing"),
-    ("gateway.service.inference", "LoadedModel", "run_tensor", "network"),
-    ("gateway.service.room", "RoomMonitor", "update", "presence (all)"),
-    ("models.presence", "PresenceDetector", "update_magnitudes", "  presence detector"),
-    ("gateway.service.chart_background", "ChartBackground", "update", "  chart empty-room learning"),
-    ("gateway.service.positions", "PositionEstimator", "update", "position estimator"),
-    ("gateway.service.gateway", "Gateway", "_publish", "publishing"),
-    ("gateway.service.gateway", "Gateway", "on_epoch", "on_epoch (all of the service)"),
+    ("pcc.gateway.service.inference", "LoadedModel", "epoch_tensor", "preprocessing"),
+    ("pcc.gateway.service.inference", "LoadedModel", "run_tensor", "network"),
+    ("pcc.gateway.service.room", "RoomMonitor", "update", "presence (all)"),
+    ("pcc.runtime.presence", "PresenceDetector", "update_magnitudes", "  presence detector"),
+    ("pcc.gateway.service.chart_background", "ChartBackground", "update", "  chart empty-room learning"),
+    ("pcc.gateway.service.positions", "PositionEstimator", "update", "position estimator"),
+    ("pcc.gateway.service.gateway", "Gateway", "_publish", "publishing"),
+    ("pcc.gateway.service.gateway", "Gateway", "on_epoch", "on_epoch (all of the service)"),
 )
 
 
@@ -73,9 +73,9 @@ def stage_figures(recording: Path, model: Path | None = None) -> dict:
     """Microseconds a frame per stage of `pcc replay --speed max`, and the bare call beside them."""
     import importlib
 
-    import gateway.replay_cli as replay_cli
+    import pcc.gateway.replay_cli as replay_cli
     from bench.test_quantized import bare_fps
-    from gateway.service.gateway import find_default_model
+    from pcc.gateway.service.gateway import find_default_model
 
     model = model or find_default_model()
     totals: collections.Counter = collections.Counter()
@@ -119,11 +119,11 @@ CEILINGS = (  # (label, what is served from the cache): each row adds one stage 
 def ceilings(recording: Path, model: Path | None = None) -> dict:
     """Replay frames/s and latency with stages served from a cache (module docstring), and the
     bare call in the same run: the most a compiled kernel for those stages could give."""
-    import gateway.replay_cli as replay_cli
+    import pcc.gateway.replay_cli as replay_cli
     from bench.test_quantized import bare_fps
-    from gateway.service.gateway import find_default_model
-    from gateway.service.inference import LoadedModel
-    from gateway.service.room import RoomMonitor
+    from pcc.gateway.service.gateway import find_default_model
+    from pcc.gateway.service.inference import LoadedModel
+    from pcc.gateway.service.room import RoomMonitor
 
     model = model or find_default_model()
     targets = {"epoch_tensor": (LoadedModel, "epoch_tensor"), "epoch_chart": (LoadedModel, "epoch_chart"),
@@ -171,7 +171,7 @@ def _print(figures: dict) -> None:
 
 @pytest.mark.slow
 def test_where_a_frame_goes(tmp_path):
-    from gateway.service.gateway import find_default_model
+    from pcc.gateway.service.gateway import find_default_model
     from tests.support.require import require
 
     require("shipped model", find_default_model() is not None, "make model writes models/pretrained/")
@@ -187,7 +187,7 @@ def test_where_a_frame_goes(tmp_path):
 
 @pytest.mark.slow
 def test_what_a_compiled_kernel_could_buy(tmp_path):
-    from gateway.service.gateway import find_default_model
+    from pcc.gateway.service.gateway import find_default_model
     from tests.support.require import require
 
     require("shipped model", find_default_model() is not None, "make model writes models/pretrained/")

@@ -4,7 +4,7 @@
 
 `FramePreprocessor` (what `LoadedModel.tensor` calls for every superframe) on the same simulated
 frames, for `magnitude_global_max`, `link_energy` and the shipped `complex_residual`, whose report
-alignment (two FFTs of 14 x 180 points, `models/background.py`) is most of its cost; and the
+alignment (two FFTs of 14 x 180 points, `runtime/background.py`) is most of its cost; and the
 alignment alone. Microseconds a frame, median of five rounds; the ratios are to the plain kind in
 the same run, since this machine's speed changes from minute to minute.
 """
@@ -32,9 +32,9 @@ def _per_frame_us(fn, frames) -> float:
 
 @pytest.mark.slow
 def test_per_frame_preprocessing_of_each_kind():
-    from models.background import align_reports, empty_room_background
-    from models.preprocessing import CirPreprocessor
-    from simulator import load_person, load_scenario, simulate_recording
+    from pcc.runtime.background import align_reports, empty_room_background
+    from pcc.runtime.preprocessing import CirPreprocessor
+    from pcc.simulator import load_person, load_scenario, simulate_recording
 
     rec = simulate_recording(load_scenario("office"), load_person("P1"), minutes=FRAMES / 40 / 60, seed=3, pdr=False)
     cir, fp, links, first = rec.cir, rec.extras["fp_index"], rec.meta.links, rec.meta.first_path_tap

@@ -6,7 +6,7 @@ sessions (days) other than the training room's; sessions 6 and 7 have a door tha
 The empty-room background is measured as an installer would (POST /occupancy/background): 10 s of
 a separate empty recording of the same session. The installer also marks where the door swings
 (`presence_ignore_areas_m`, here the scenario's door sweep); the other rows show the detector
-without that area, and left to learn the room by itself. The detector is models/presence.py, the
+without that area, and left to learn the room by itself. The detector is runtime/presence.py, the
 very code the gateway runs per superframe.
 """
 
@@ -18,9 +18,9 @@ import numpy as np
 import pytest
 from shapely.geometry import Polygon
 
-from models.presence import Background, PresenceSettings, area_taps, detect, presence_metrics
 from pcc.constants import LINKS
-from simulator import load_scenario, simulate_recording
+from pcc.runtime.presence import Background, PresenceSettings, area_taps, detect, presence_metrics
+from pcc.simulator import load_scenario, simulate_recording
 
 pytestmark = pytest.mark.slow
 

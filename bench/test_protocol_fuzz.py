@@ -18,7 +18,7 @@ from pathlib import Path
 
 import pytest
 
-from firmware_protocol.fuzz import run_mutation_fuzzer_parallel
+from pcc.firmware_protocol.wire.fuzz import run_mutation_fuzzer_parallel
 from tests.support.require import require_mark
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -39,7 +39,7 @@ def test_mutation_fuzzer_ten_million_inputs():
 @pytest.mark.timeout(1800)
 @require_mark("atheris", importlib.util.find_spec("atheris") is not None, "pip install atheris (x86-64 Linux, Python < 3.13)")
 def test_atheris_a_million_inputs(tmp_path):
-    cmd = [sys.executable, "-m", "firmware_protocol.fuzz", f"-runs={ATHERIS_RUNS}", "-rss_limit_mb=512",
+    cmd = [sys.executable, "-m", "pcc.firmware_protocol.wire.fuzz", f"-runs={ATHERIS_RUNS}", "-rss_limit_mb=512",
            "-max_len=8192", "-seed=1", "-print_final_stats=1"]
     r = subprocess.run(cmd, cwd=tmp_path, env={**os.environ, "PYTHONPATH": str(ROOT)}, capture_output=True,
                        text=True, timeout=1750)

@@ -12,8 +12,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from firmware_protocol import messages as m
-from firmware_protocol.codec import StreamDecoder, encode
+from pcc.firmware_protocol.wire import messages as m
+from pcc.firmware_protocol.wire.codec import StreamDecoder, encode
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -2,7 +2,7 @@
 
 For models/pretrained (the shipped recipe, models/README.md "Robustness") prints, for test people
 P1 and P2 (seeds 1 and 2, never seen in training): MAE and CE90 in the training room (session 0)
-and after each kind of change (`models.robustness.CHANGE_KINDS`: the metal cabinet moved 0.3 m,
+and after each kind of change (`pcc.models.robustness.CHANGE_KINDS`: the metal cabinet moved 0.3 m,
 the door opened to 60 degrees, node gains +-1 dB, another person walking, a whole drawn day) and
 on the drawn days 1-4 (issue 12's unseen-day targets), with
 the model's own transform and after an affine refit on k = 3, 5, 10, 20 reference points of the
@@ -30,7 +30,7 @@ UNSEEN_DAYS = (1, 2, 3, 4)
 @pytest.mark.slow
 @pytest.mark.timeout(3600)
 def test_shipped_model_after_each_kind_of_change():
-    from models.robustness import (
+    from pcc.models.robustness import (
         CHANGE_KINDS,
         REFIT_POINTS,
         refit_scores,

@@ -59,13 +59,13 @@ class _Problems(logging.Handler):
 @pytest.mark.slow
 @pytest.mark.timeout(4 * 3600)
 def test_a_simulated_day_through_the_whole_service(tmp_path):
-    from gateway.api.app import create_app
-    from gateway.replay_cli import recording_epochs
-    from gateway.service.inference import MeshSpec
-    from gateway.service.model_manager import find_default_model
-    from gateway.service.retention import RetentionRule
-    from gateway.service.settings import ServeSettings
     from pcc.cli import main
+    from pcc.gateway.api.app import create_app
+    from pcc.gateway.replay_cli import recording_epochs
+    from pcc.gateway.service.inference import MeshSpec
+    from pcc.gateway.service.model_manager import find_default_model
+    from pcc.gateway.service.retention import RetentionRule
+    from pcc.gateway.service.settings import ServeSettings
     from tests.support.gateway import LiveServer
     from tests.support.require import require
     from tests.support.soak_clients import run_clients

@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import pytest
 
-from simulator.calibration import REAL_DIR, comparison_table, load_real, los_stats, shape_rms, simulated
-from simulator.stats import passive_signal, pdr_errors
+from pcc.simulator.calibration import REAL_DIR, comparison_table, load_real, los_stats, shape_rms, simulated
+from pcc.simulator.stats import passive_signal, pdr_errors
 from tests.support.require import require
 
 

@@ -20,9 +20,10 @@ ARG BASE_IMAGE=python:3.11-slim-bookworm
 FROM ${BASE_IMAGE} AS build
 ENV PIP_NO_CACHE_DIR=1 PIP_DISABLE_PIP_VERSION_CHECK=1
 WORKDIR /src
-COPY pyproject.toml constraints.txt README.md ./
+COPY pyproject.toml setup.py constraints.txt README.md ./
 COPY pcc ./pcc
 COPY gateway ./gateway
+COPY runtime ./runtime
 COPY models ./models
 COPY firmware_protocol ./firmware_protocol
 COPY simulator ./simulator
@@ -32,7 +33,7 @@ RUN --mount=type=secret,id=pipconf,required=false \
     if [ -s /run/secrets/pipconf ]; then export PIP_CONFIG_FILE=/run/secrets/pipconf; fi \
  && python3 -m venv /opt/venv \
  && /opt/venv/bin/pip install --quiet -c constraints.txt ".[postgres]" \
- && /opt/venv/bin/python -c "import gateway.api.app, onnxruntime, psycopg; import importlib.util as u; assert u.find_spec('torch') is None, 'no torch at run time'"
+ && /opt/venv/bin/python -c "import pcc.gateway.api.app, onnxruntime, psycopg; import importlib.util as u; assert u.find_spec('torch') is None, 'no torch at run time'"
 
 FROM ${BASE_IMAGE}
 ENV PATH=/opt/venv/bin:$PATH \

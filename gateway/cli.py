@@ -24,9 +24,9 @@ from pcc.errors import UserError
 def _simulated_mesh(settings):
     """The in-process emulated mesh on ephemeral loopback TCP ports; returns (mesh, node overrides)."""
     try:
-        from firmware_protocol.emulator import EmulatedMesh
+        from pcc.firmware_protocol.emulator.mesh import EmulatedMesh
     except ImportError as exc:
-        raise UserError(f"--simulate needs the emulated nodes (firmware_protocol.emulator), which are not available: {exc}") from exc
+        raise UserError(f"--simulate needs the emulated nodes (pcc.firmware_protocol.emulator.mesh), which are not available: {exc}") from exc
     mesh = EmulatedMesh(settings.simulate_scenario, settings.simulate_person, seed=settings.simulate_seed)
     urls = mesh.start_tcp("127.0.0.1", 0)
     nodes = [
@@ -57,11 +57,11 @@ def run_gateway(settings, config_path: Path | None = None, node_urls: str | None
     """Build the mesh, start the gateway, serve HTTP until SIGINT/SIGTERM."""
     import uvicorn
 
-    from gateway.acquisition.settings import load_mesh_config
-    from gateway.api.access import access_policy
-    from gateway.api.app import create_app, listen_socket
-    from gateway.service.gateway import Gateway
-    from gateway.service.inference import MeshSpec
+    from pcc.gateway.acquisition.settings import load_mesh_config
+    from pcc.gateway.api.access import access_policy
+    from pcc.gateway.api.app import create_app, listen_socket
+    from pcc.gateway.service.gateway import Gateway
+    from pcc.gateway.service.inference import MeshSpec
 
     emulated = None
     overrides: dict = {"node_urls": node_urls}
@@ -78,7 +78,7 @@ def run_gateway(settings, config_path: Path | None = None, node_urls: str | None
         sock = listen_socket(settings.host, settings.port, send_buffer_bytes=settings.send_buffer_bytes)
 
         def source_factory(on_epoch, on_event):
-            from gateway.acquisition.runner import Acquisition
+            from pcc.gateway.acquisition.runner import Acquisition
 
             return Acquisition(mesh_config, on_epoch=on_epoch, on_event=on_event)
 
@@ -150,14 +150,14 @@ def serve(config_path, simulate, node_urls, model_dir, db_url, host, port, data_
     over the one before. Beyond loopback every read needs PCC_READ_TOKEN or PCC_API_TOKEN unless
     --public-read (docs/api.md, "Access").
     """
-    from gateway.service.settings import load_serve_settings
+    from pcc.gateway.service.settings import load_serve_settings
 
     _logging()
     settings = load_serve_settings(config_path, simulate=simulate, model_dir=model_dir, db_url=db_url, host=host,
                                    port=port, data_dir=data_dir, simulate_person=simulate_person,
                                    simulate_seed=simulate_seed, smoothing=smoothing, public_read=public_read,
                                    ssl_certfile=ssl_certfile, ssl_keyfile=ssl_keyfile)
-    from gateway.service.mqtt_settings import load_mqtt_settings
+    from pcc.gateway.service.mqtt_settings import load_mqtt_settings
 
     mqtt = load_mqtt_settings(config_path, url=mqtt_url)
     run_gateway(settings, config_path, node_urls, mqtt=mqtt if mqtt.enabled else None)
@@ -168,8 +168,8 @@ def missing_for_demo() -> list[str]:
     missing = []
     for module, what in (
         ("simulator", "the simulator (simulator/)"),
-        ("firmware_protocol.emulator", "the emulated nodes (firmware_protocol/emulator.py)"),
-        ("gateway.acquisition.runner", "the acquisition (gateway/acquisition/runner.py)"),
+        ("pcc.firmware_protocol.emulator.mesh", "the emulated nodes (firmware_protocol/emulator/mesh.py)"),
+        ("pcc.gateway.acquisition.runner", "the acquisition (gateway/acquisition/runner.py)"),
     ):
         try:
             found = importlib.util.find_spec(module) is not None
@@ -177,7 +177,7 @@ def missing_for_demo() -> list[str]:
             found = False
         if not found:
             missing.append(what)
-    from gateway.service.gateway import SHIPPED_MODEL_DIR, find_default_model
+    from pcc.gateway.service.gateway import SHIPPED_MODEL_DIR, find_default_model
 
     if find_default_model() is None:
         missing.append(f"the shipped model ({SHIPPED_MODEL_DIR}/model.json and model.onnx; `make model` builds it)")
@@ -192,8 +192,8 @@ def demo(port: int, person: str) -> None:
     http://127.0.0.1:8000, with a fresh API token (printed)."""
     import os
 
-    from gateway.service.gateway import find_default_model
-    from gateway.service.settings import load_serve_settings
+    from pcc.gateway.service.gateway import find_default_model
+    from pcc.gateway.service.settings import load_serve_settings
 
     missing = missing_for_demo()
     if missing:

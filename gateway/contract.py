@@ -1,7 +1,7 @@
 """The contract between the two halves of the gateway: what the acquisition hands the service.
 
-The acquisition (`gateway.acquisition`) turns serial bytes into epochs; the service
-(`gateway.service`) turns epochs into positions. This module is all the service knows of the
+The acquisition (`pcc.gateway.acquisition`) turns serial bytes into epochs; the service
+(`pcc.gateway.service`) turns epochs into positions. This module is all the service knows of the
 acquisition, and all a replay or a test must provide to drive the service:
 
 - `Epoch`: one superframe's CIRs, aligned like the dataset (`pcc.dataset`): in every link's 90-tap
@@ -221,7 +221,7 @@ EventCallback = Callable[[MeshEvent], None]
 
 
 class EpochSource(Protocol):
-    """What the service needs of an acquisition (`gateway.acquisition.runner.Acquisition`) or a
+    """What the service needs of an acquisition (`pcc.gateway.acquisition.runner.Acquisition`) or a
     replay: it is built with the service's `on_epoch` (and optionally `on_event`) callbacks."""
 
     async def start(self) -> None: ...

@@ -1,6 +1,6 @@
 """`pcc replay FILE.h5`: a recording through the live pipeline, from the ring buffer to positions.
 
-The frames go through `gateway.acquisition.ring_buffer` (as `pcc record` stored them: the same missing-link
+The frames go through `pcc.gateway.acquisition.ring_buffer` (as `pcc record` stored them: the same missing-link
 policy), then the very `Gateway` object `pcc serve` runs: the inference worker, the position
 estimator and the bus. Each epoch is stamped as if its last report had just arrived, so
 `latency_ms_*` is what a live superframe would see from its last report to its position on the
@@ -47,9 +47,9 @@ def recording_epochs(path: Path):
     """
     import h5py
 
-    from gateway.acquisition.recorder import recording_diag, replay_epochs
-    from gateway.acquisition.ring_buffer import epochs_from_recording
     from pcc.dataset import read_recording
+    from pcc.gateway.acquisition.recorder import recording_diag, replay_epochs
+    from pcc.gateway.acquisition.ring_buffer import epochs_from_recording
 
     with h5py.File(path, "r") as f:
         has_mask, has_lost = "link_mask" in f, "link_lost" in f
@@ -64,12 +64,12 @@ def recording_epochs(path: Path):
 async def replay_recording(path: Path, model_dir: Path | None, speed: float | None, *, quiet: bool = True,
                            smoothing: bool = False, limit_frames: int | None = None,
                            empty_room_s: float | None = None) -> dict:
-    from gateway.acquisition.recorder import recording_diag
-    from gateway.service.db import Store
-    from gateway.service.gateway import Gateway, find_default_model
-    from gateway.service.inference import MeshSpec
-    from gateway.service.settings import ServeSettings
     from pcc.dataset import read_meta, read_recording
+    from pcc.gateway.acquisition.recorder import recording_diag
+    from pcc.gateway.service.db import Store
+    from pcc.gateway.service.gateway import Gateway, find_default_model
+    from pcc.gateway.service.inference import MeshSpec
+    from pcc.gateway.service.settings import ServeSettings
 
     meta = read_meta(path)
     model_dir = model_dir or find_default_model()
@@ -201,7 +201,7 @@ async def replay_recording(path: Path, model_dir: Path | None, speed: float | No
     # seq of a replayed frame = its index in the recording (unless the file stores `seq`)
     idx = (np.clip(seqs, 0, len(times) - 1) if "seq" not in _extras(path) else _seq_index(path, seqs)) if len(seqs) else seqs
     if truth_present is not None and len(seqs):
-        from models.presence import presence_metrics
+        from pcc.runtime.presence import presence_metrics
 
         said = np.array([present[s] for s in seqs])
         m = presence_metrics(truth_present[idx], said, rate_hz=meta.rate_hz or 40.0)
@@ -224,8 +224,8 @@ async def replay_recording(path: Path, model_dir: Path | None, speed: float | No
 
 
 def _needs_fp_index(model_dir: Path) -> bool:
-    from models.model_dir import ModelDirError, load_model_dir
-    from models.preprocessing import COMPLEX_RESIDUAL
+    from pcc.runtime.model_dir import ModelDirError, load_model_dir
+    from pcc.runtime.preprocessing import COMPLEX_RESIDUAL
 
     try:
         return load_model_dir(model_dir).info.preprocessing.kind == COMPLEX_RESIDUAL

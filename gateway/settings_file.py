@@ -1,7 +1,7 @@
 """Layered settings: a table of a TOML file, then `PCC_*` environment variables, then options.
 
-The mesh (`gateway.acquisition.settings`, table `[mesh]` or the top level) and the service
-(`gateway.service.settings`, table `[serve]`) read the same file in the same order of precedence;
+The mesh (`pcc.gateway.acquisition.settings`, table `[mesh]` or the top level) and the service
+(`pcc.gateway.service.settings`, table `[serve]`) read the same file in the same order of precedence;
 this module is that mechanism, once. pydantic-settings asks a settings class for its sources at
 construction time, so the file's data reaches the source through a context variable set around
 that one construction.

@@ -7,9 +7,9 @@ from pathlib import Path
 
 import click
 
-from models.augment import AUGMENT_KINDS, parse_augment
-from models.links import subset_names
-from models.preprocessing import PREPROCESSING_KIND, PREPROCESSING_KINDS
+from pcc.models.augment import AUGMENT_KINDS, parse_augment
+from pcc.models.links import subset_names
+from pcc.runtime.preprocessing import PREPROCESSING_KIND, PREPROCESSING_KINDS
 
 
 @click.command()
@@ -30,7 +30,7 @@ from models.preprocessing import PREPROCESSING_KIND, PREPROCESSING_KINDS
 @click.option("--max-minutes", type=float, default=None, help="stop training after this wall time (then export)")
 @click.option("--threads", type=int, default=1, show_default=True, help="torch CPU threads (1 is fastest on shared cores)")
 @click.option("--normalise", type=click.Choice(PREPROCESSING_KINDS), default=PREPROCESSING_KIND, show_default=True,
-              help="input normalisation (models/preprocessing.py): link_energy divides out each link's level; "
+              help="input normalisation (runtime/preprocessing.py): link_energy divides out each link's level; "
               "complex_residual subtracts the empty room (needs --empty-room)")
 @click.option("--empty-room", "empty_room", type=click.Path(path_type=Path), default=None,
               help="a recording of the training room with nobody in it (complex_residual's background)")
@@ -41,8 +41,8 @@ from models.preprocessing import PREPROCESSING_KIND, PREPROCESSING_KINDS
 @click.option("--quiet", is_flag=True, help="no progress bar")
 def train(data, out, method, window_s, links, arch, epochs, width, device, seed, lr, batch_size, beta_tau_s, reference_points, max_minutes, threads, normalise, empty_room, augment, resume, int8_out, quiet):
     """Train a chart (or the supervised baseline); writes DIR/model.onnx and DIR/model.json."""
-    from models.train import TrainConfig
-    from models.train import train as run_training
+    from pcc.models.train import TrainConfig
+    from pcc.models.train import train as run_training
 
     if batch_size < 2:
         raise click.BadParameter("must be at least 2", param_hint="--batch-size")
@@ -74,7 +74,7 @@ def train(data, out, method, window_s, links, arch, epochs, width, device, seed,
         **result.info.metrics,
     }
     if int8_out is not None:
-        from models.quantize import quantize_model_dir
+        from pcc.models.quantize import quantize_model_dir
 
         summary["int8"] = _quantize_summary(quantize_model_dir(out, data, int8_out))
     click.echo(json.dumps(summary))
@@ -96,7 +96,7 @@ def _quantize_summary(result) -> dict:
               help="how activation ranges are taken from the calibration frames")
 def quantize(model, data, out, frames, method):
     """Static int8 (QDQ) quantisation of a model directory; the last line is JSON."""
-    from models.quantize import quantize_model_dir
+    from pcc.models.quantize import quantize_model_dir
 
     click.echo(json.dumps(_quantize_summary(quantize_model_dir(model, data, out, frames=frames, method=method))))
 
@@ -110,8 +110,8 @@ def quantize(model, data, out, frames, method):
               "of the model's training day (what the gateway measures in its own room)")
 def evaluate(model, data, plot, empty_room):
     """Score a model directory (ONNX, as the gateway serves it) on a recording: MAE, CE90, chart quality."""
-    from models.evaluate import evaluate as run_evaluation
-    from models.evaluate import plot_evaluation
+    from pcc.models.evaluate import evaluate as run_evaluation
+    from pcc.models.evaluate import plot_evaluation
 
     ev = run_evaluation(model, data, empty_room=empty_room)
     if plot is not None:

@@ -8,7 +8,7 @@ CIR's noise). Peak memory stays near the float16 array plus one chunk.
 
 Missing links: a per-frame dataset `link_mask` (N, L) bool, True for a fresh report, or `link_lost`
 (the simulator's) / `lost` (N, L) bool, True for a report that never arrived, is used when the recording has one; NaN rows
-count as missing either way (`models.preprocessing`).
+count as missing either way (`pcc.runtime.preprocessing`).
 
 The `complex_residual` kind also reads each report's FP_INDEX (`fp_index`, the simulator's, or
 `diag_fp_index`, `pcc record`'s) and subtracts an empty-room background: the training day's, from
@@ -24,10 +24,15 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from models.background import BackgroundError, BackgroundMean, align_reports, check_background
-from models.preprocessing import COMPLEX_RESIDUAL, PREPROCESSING_KIND, CirPreprocessor, PreprocessingError
 from pcc.dataset import RecordingMeta, read_meta
 from pcc.errors import UserError
+from pcc.runtime.background import BackgroundError, BackgroundMean, align_reports, check_background
+from pcc.runtime.preprocessing import (
+    COMPLEX_RESIDUAL,
+    PREPROCESSING_KIND,
+    CirPreprocessor,
+    PreprocessingError,
+)
 
 CHUNK_FRAMES = 4000
 
@@ -91,7 +96,7 @@ def _chunks(path: Path, index: np.ndarray, chunk_frames: int,
 def background_from_recording(path: str | Path, links: Sequence[str] | None = None, *,
                               chunk_frames: int = CHUNK_FRAMES) -> tuple[np.ndarray, int]:
     """An empty-room recording -> ((L, taps) complex mean aligned report of `links`, first-path tap):
-    the background `complex_residual` subtracts (`models.background`)."""
+    the background `complex_residual` subtracts (`pcc.runtime.background`)."""
     path = Path(path)
     meta, _ = _check_file(path)
     links, index = _link_index(path, meta, links, "empty-room recording")
@@ -162,7 +167,7 @@ def prepare(
 
     links : the model's links (default: all of the recording's); UserError if the file lacks any.
     preprocessor : a fitted one (evaluation: the model's); None fits a new one (training).
-    kind : the preprocessing kind a new one is fitted with (`models.preprocessing`).
+    kind : the preprocessing kind a new one is fitted with (`pcc.runtime.preprocessing`).
     background : `complex_residual`: the (L, taps) empty-room background of the recording's room
         (`background_from_recording`) a new one subtracts, or the one that replaces a given
         preprocessor's (the model's training day) when evaluating in another day's room.

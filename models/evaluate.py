@@ -12,11 +12,12 @@ from pathlib import Path
 
 import numpy as np
 
-from models import affine, metrics
-from models.data import background_from_recording, prepare
-from models.model_dir import ModelDir, load_model_dir
-from models.preprocessing import CirPreprocessor
 from pcc.errors import UserError
+from pcc.models import metrics
+from pcc.models.data import background_from_recording, prepare
+from pcc.runtime import affine
+from pcc.runtime.model_dir import ModelDir, load_model_dir
+from pcc.runtime.preprocessing import CirPreprocessor
 
 
 @dataclass
@@ -29,7 +30,7 @@ class Evaluation:
 
 
 def run_onnx(model: ModelDir, x: np.ndarray, batch: int = 1024) -> np.ndarray:
-    from models.onnx_session import make_session
+    from pcc.runtime.onnx_session import make_session
 
     session = make_session(model.onnx_path)
     io = model.info.io

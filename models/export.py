@@ -57,7 +57,7 @@ def export_onnx(net: nn.Module, path: str | Path, n_links: int, n_taps: int = WI
 
 
 def onnx_session(path: str | Path):
-    from models.onnx_session import make_session
+    from pcc.runtime.onnx_session import make_session
 
     return make_session(path)
 

@@ -1,6 +1,6 @@
 """The networks that map one superframe's CIR magnitudes (L links x 90 taps) to a 2-D chart point.
 
-Both take the preprocessed tensor (N, L, 90) float32 (`models.preprocessing`) and return (N, 2).
+Both take the preprocessed tensor (N, L, 90) float32 (`pcc.runtime.preprocessing`) and return (N, 2).
 Training wraps them Siamese-fashion (the same weights applied to both frames of a pair); at
 serving time a single branch is exported to ONNX.
 

@@ -3,7 +3,7 @@
     pcc pdr --data FILE.h5 [--imu FILE.csv] [--time-offset-s X] [--allow-gaps]
 
 Reads the samples from the recording's `imu/` group (written by `pcc simulate --imu`) or from a
-CSV whose header states its units, runs the PDR chain of `models.pdr`, and writes `velocity`
+CSV whose header states its units, runs the PDR chain of `pcc.models.pdr`, and writes `velocity`
 (N, 2) float32 with attributes saying how it was made. Progress goes to stderr; the last line on
 stdout is one JSON object with what was measured.
 """
@@ -18,11 +18,11 @@ import click
 import h5py
 import numpy as np
 
-from models.pdr.io import read_imu, read_imu_csv
-from models.pdr.pipeline import estimate_velocity
-from models.pdr.resample import activity_from_change, link_change
 from pcc.dataset import read_meta, write_dataset
 from pcc.errors import UserError
+from pcc.models.pdr.io import read_imu, read_imu_csv
+from pcc.models.pdr.pipeline import estimate_velocity
+from pcc.models.pdr.resample import activity_from_change, link_change
 
 
 def _say(msg: str) -> None:

@@ -3,7 +3,7 @@
 Static QDQ quantisation with onnxruntime's own tools (`onnxruntime.quantization`): weights are
 quantised per output channel ahead of time, activations with ranges measured on real inputs.
 Those inputs are CIRs of a recording (the training recording, as `pcc train --int8-out` passes
-it), preprocessed by the one preprocessing the gateway applies (`models.preprocessing`, rebuilt
+it), preprocessed by the one preprocessing the gateway applies (`pcc.runtime.preprocessing`, rebuilt
 from the fp32 model's `model.json`), so the ranges are those the network sees when it serves.
 
 Torch-free: onnxruntime and onnx only (onnx is what `onnxruntime.quantization` edits graphs
@@ -36,8 +36,9 @@ from onnxruntime.quantization import (
 )
 from onnxruntime.quantization.shape_inference import quant_pre_process
 
-from models.data import _check_file, _fp_index_of, _mask_of
-from models.model_dir import (
+from pcc.errors import UserError
+from pcc.models.data import _check_file, _fp_index_of, _mask_of
+from pcc.runtime.model_dir import (
     MODEL_ONNX,
     ModelDir,
     ModelInfo,
@@ -45,9 +46,8 @@ from models.model_dir import (
     load_model_dir,
     save_model_info,
 )
-from models.onnx_session import make_session
-from models.preprocessing import CirPreprocessor
-from pcc.errors import UserError
+from pcc.runtime.onnx_session import make_session
+from pcc.runtime.preprocessing import CirPreprocessor
 
 CALIBRATION_FRAMES = 1000
 CHECK_FRAMES = 500

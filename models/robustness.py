@@ -26,14 +26,15 @@ from pathlib import Path
 
 import numpy as np
 
-from models import affine, metrics
-from models.data import background_from_recording, prepare
-from models.distances import DEFAULT_BETA_TAU_S, DEFAULT_WINDOW_S, PairSampler
-from models.evaluate import run_onnx
-from models.model_dir import load_model_dir
-from models.preprocessing import CirPreprocessor
-from models.train import fit_reference_transform, reference_indices, reference_windows
 from pcc.errors import UserError
+from pcc.models import metrics
+from pcc.models.data import background_from_recording, prepare
+from pcc.models.distances import DEFAULT_BETA_TAU_S, DEFAULT_WINDOW_S, PairSampler
+from pcc.models.evaluate import run_onnx
+from pcc.models.train import fit_reference_transform, reference_indices, reference_windows
+from pcc.runtime import affine
+from pcc.runtime.model_dir import load_model_dir
+from pcc.runtime.preprocessing import CirPreprocessor
 
 CHANGE_KINDS = ("furniture", "door", "temperature", "person", "session")
 REFIT_POINTS = (3, 5, 10, 20)
@@ -45,7 +46,7 @@ CHANGED_SESSION = 5  # the drawn day of the `session` kind (never a training or 
 
 def change_scenario(kind: str, base: str = "office"):
     """(scenario, session, others) of a test room with one kind of change."""
-    from simulator.config import DoorChange, MoveChange, NodeGainChange, load_scenario
+    from pcc.simulator.config import DoorChange, MoveChange, NodeGainChange, load_scenario
 
     scen = load_scenario(base)
     if kind == "furniture":
@@ -68,7 +69,7 @@ def _simulate_cached(out: Path, scenario, person: str, minutes: float, seed: int
                      pdr: bool) -> Path:
     """Write a simulated recording unless `out` already holds one."""
     from pcc.dataset import write_recording
-    from simulator.recording import simulate_recording
+    from pcc.simulator.recording import simulate_recording
 
     out = Path(out)
     if out.exists() and out.stat().st_size > 0:
@@ -166,10 +167,10 @@ def concat_recordings(paths: list[Path], out: Path, gap_s: float = 60.0) -> Path
 
 
 def main(argv: list[str] | None = None) -> int:
-    """`python -m models.robustness concat OUT IN1 IN2 ...`: several days of the training walker as one training recording."""
+    """`python -m pcc.models.robustness concat OUT IN1 IN2 ...`: several days of the training walker as one training recording."""
     import argparse
 
-    ap = argparse.ArgumentParser(prog="python -m models.robustness", description=main.__doc__)
+    ap = argparse.ArgumentParser(prog="python -m pcc.models.robustness", description=main.__doc__)
     ap.add_argument("command", choices=["concat"])
     ap.add_argument("out", type=Path)
     ap.add_argument("inputs", type=Path, nargs="+")

@@ -2,7 +2,7 @@
 
 PCC: a Siamese pair of the same network sees the CIR of superframes n and k; the loss is
 beta * (||f(x_n) - f(x_k)|| - d(n, k))^2, d the PDR distance between them and beta the
-weight that trusts short spans more (`models.distances`). No position is used to train. The
+weight that trusts short spans more (`pcc.models.distances`). No position is used to train. The
 chart it learns is the room up to a rotation, reflection and offset (and, in practice, some
 shear), which an affine fit from K = 20 reference samples of the training recording maps to metres.
 
@@ -28,14 +28,18 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from models import affine, metrics
-from models.augment import Augmenter
-from models.data import Prepared, background_from_recording, prepare, read_rows
-from models.distances import DEFAULT_BETA_TAU_S, DistanceError, PairSampler
-from models.environment import input_stats_of_recording
-from models.export import export_onnx
-from models.links import resolve_links
-from models.model_dir import (
+from pcc.dataset import read_meta
+from pcc.errors import UserError
+from pcc.models import metrics
+from pcc.models.augment import Augmenter
+from pcc.models.data import Prepared, background_from_recording, prepare, read_rows
+from pcc.models.distances import DEFAULT_BETA_TAU_S, DistanceError, PairSampler
+from pcc.models.export import export_onnx
+from pcc.models.links import resolve_links
+from pcc.models.networks import build_network, count_parameters
+from pcc.runtime import affine
+from pcc.runtime.environment import input_stats_of_recording
+from pcc.runtime.model_dir import (
     MODEL_ONNX,
     InputStatsInfo,
     IoInfo,
@@ -44,10 +48,7 @@ from models.model_dir import (
     TransformInfo,
     save_model_info,
 )
-from models.networks import build_network, count_parameters
-from models.preprocessing import COMPLEX_RESIDUAL, PREPROCESSING_KIND
-from pcc.dataset import read_meta
-from pcc.errors import UserError
+from pcc.runtime.preprocessing import COMPLEX_RESIDUAL, PREPROCESSING_KIND
 
 CHECKPOINT = "checkpoint.pt"
 LR_PATIENCE_EPOCHS = 50
@@ -75,8 +76,8 @@ class TrainConfig:
     threads: int = 1
     val_fraction: float = 0.1
     progress: bool = True
-    normalise: str = PREPROCESSING_KIND  # models.preprocessing kind
-    augment: tuple[str, ...] = ()  # models.augment kinds, applied to training batches only
+    normalise: str = PREPROCESSING_KIND  # pcc.runtime.preprocessing kind
+    augment: tuple[str, ...] = ()  # pcc.models.augment kinds, applied to training batches only
     empty_room: Path | None = None  # complex_residual: an empty-room recording of the training room
 
 

@@ -1,7 +1,7 @@
 """The `pcc` console script.
 
-Each stage of the data flow owns its sub-command in its own package (`simulator.cli`,
-`firmware_protocol.cli`, `gateway.cli`, `models.cli`); this module only finds them, lazily, so that
+Each stage of the data flow owns its sub-command in its own package (`pcc.simulator.cli`,
+`pcc.firmware_protocol.emulator.cli`, `pcc.gateway.cli`, `pcc.models.cli`); this module only finds them, lazily, so that
 `pcc serve` never imports torch and `pcc --help` is fast.
 """
 
@@ -16,17 +16,17 @@ from pcc.errors import UserError
 
 # command name -> "module:attribute" of a click.Command
 COMMANDS: dict[str, str] = {
-    "simulate": "simulator.cli:simulate",
-    "emulate": "firmware_protocol.cli:emulate",
-    "serve": "gateway.cli:serve",
-    "record": "gateway.acquisition.record_cli:record",
-    "replay": "gateway.replay_cli:replay",
-    "demo": "gateway.cli:demo",
-    "pdr": "models.pdr_cli:pdr",
-    "train": "models.cli:train",
-    "evaluate": "models.cli:evaluate",
-    "quantize": "models.cli:quantize",
-    "experiment": "models.experiments.cli:experiment",
+    "simulate": "pcc.simulator.cli:simulate",
+    "emulate": "pcc.firmware_protocol.emulator.cli:emulate",
+    "serve": "pcc.gateway.cli:serve",
+    "record": "pcc.gateway.acquisition.record_cli:record",
+    "replay": "pcc.gateway.replay_cli:replay",
+    "demo": "pcc.gateway.cli:demo",
+    "pdr": "pcc.models.pdr_cli:pdr",
+    "train": "pcc.models.cli:train",
+    "evaluate": "pcc.models.cli:evaluate",
+    "quantize": "pcc.models.cli:quantize",
+    "experiment": "pcc.models.experiments.cli:experiment",
 }
 
 

@@ -1,11 +1,11 @@
 """Physics simulator of a passive DW1000 UWB mesh: a person walks, the links report CIRs.
 
-    from simulator import load_scenario, load_person, MeshSimulator, simulate_recording
+    from pcc.simulator import load_scenario, load_person, MeshSimulator, simulate_recording
 
 See simulator/README.md for the model, its parameter values and their sources.
 """
 
-from simulator.config import (
+from pcc.simulator.config import (
     Person,
     Scenario,
     available_people,
@@ -13,9 +13,9 @@ from simulator.config import (
     load_person,
     load_scenario,
 )
-from simulator.mesh import Impairments, LinkReports, MeshSimulator
-from simulator.motion import Walk, Walker
-from simulator.recording import simulate_recording, write_simulation
+from pcc.simulator.mesh import Impairments, LinkReports, MeshSimulator
+from pcc.simulator.motion import Walk, Walker
+from pcc.simulator.recording import simulate_recording, write_simulation
 
 __all__ = [
     "Impairments",

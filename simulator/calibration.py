@@ -11,8 +11,8 @@ the leading-edge detector (where the peak sits after a blocked first path); and 
 (correlation between neighbouring taps, heavy tails), from the captures' taps 100-700, which lie
 before the first path and hold only noise.
 
-    python -m simulator.calibration            # prints the tables that simulator/README.md quotes
-    python -m simulator.calibration fit-pulse  # refits the pulse components (slow; prints TOML)
+    python -m pcc.simulator.calibration            # prints the tables that simulator/README.md quotes
+    python -m pcc.simulator.calibration fit-pulse  # refits the pulse components (slow; prints TOML)
 """
 
 from __future__ import annotations
@@ -24,8 +24,8 @@ from pathlib import Path
 
 import numpy as np
 
-from simulator.config import Scenario, load_person, load_scenario
-from simulator.constants import FP_INDEX_SCALE, TAP_PERIOD_NS, WINDOW_TAPS
+from pcc.simulator.config import Scenario, load_person, load_scenario
+from pcc.simulator.constants import FP_INDEX_SCALE, TAP_PERIOD_NS, WINDOW_TAPS
 
 #: the repository root's sibling `shared/real-dw1000` (as in CI: ../shared next to the clone)
 REAL_DIR = Path(__file__).resolve().parents[1] / ".." / "shared" / "real-dw1000"
@@ -109,7 +109,7 @@ def simulated(scenario: Scenario | str = "office", frames: int = 200, seed: int 
 
 
 def _sim(scenario: Scenario | str, seed: int, radio_update: dict | None, person: str = "P0"):
-    from simulator.mesh import MeshSimulator
+    from pcc.simulator.mesh import MeshSimulator
 
     scen = load_scenario(scenario)
     if radio_update:
@@ -131,7 +131,7 @@ def _windows(sim, rep, links: np.ndarray | None = None) -> Windows:
 def blocked_scenario(scenario: Scenario | str = "office", length_m: float = 12.79) -> Scenario:
     """The capture's blocked setup in the scenario's materials: one link `length_m` long across a
     room as wide as the office and long enough for it, nothing but walls, floor, ceiling and clutter."""
-    from simulator.config import Node, Zone
+    from pcc.simulator.config import Node, Zone
 
     scen = load_scenario(scenario)
     sx, sy, sz = length_m + 3.2, scen.room.size_m[1], scen.room.size_m[2]
@@ -146,8 +146,8 @@ def simulated_blocked(scenario: Scenario | str = "office", frames: int = 300, se
                       length_m: float = 12.79, body_from_rx_m: float = 0.6) -> Windows:
     """The simulator's counterpart of the blocked-path capture: a link of the capture's length with
     the person standing across its line of sight `body_from_rx_m` in front of the receiver."""
-    from simulator.mesh import MeshSimulator
-    from simulator.motion import Walk
+    from pcc.simulator.mesh import MeshSimulator
+    from pcc.simulator.motion import Walk
 
     scen = blocked_scenario(scenario, length_m)
     sim = MeshSimulator(scen, load_person(person), seed=seed)
@@ -173,7 +173,7 @@ def noise_stats(mag: np.ndarray) -> NoiseStats:
 def level_by_distance(scenario: Scenario | str = "office", frames: int = 100, seed: int = 0) -> dict[str, float]:
     """Mean line-of-sight peak (empty room) per link of the simulator, each link's fixed hardware
     offset divided out (the captures are one pair of radios), and the link lengths."""
-    from simulator.config import parse_link
+    from pcc.simulator.config import parse_link
 
     sim = _sim(scenario, seed, None)
     rep = sim.reports(None, n_frames=frames)
@@ -266,7 +266,7 @@ def fit_pulse(n_eval: int = 900, rolloff: float = 0.5) -> dict:
         }
 
     def cost(x):
-        from simulator.config import Radio
+        from pcc.simulator.config import Radio
 
         upd = radio_of(x)
         upd["pulse"] = Radio.model_validate({"pulse": upd["pulse"]}).pulse

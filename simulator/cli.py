@@ -13,9 +13,9 @@ from pcc.errors import UserError
 
 def _attach_imu(path: Path, walk, person, seed: int, t0: float) -> None:
     try:
-        from simulator.foot_imu import simulate_foot_imu
+        from pcc.simulator.foot_imu import simulate_foot_imu
     except ImportError as exc:
-        raise UserError(f"--imu needs the foot-IMU simulator (simulator.foot_imu), which is not available: {exc}") from exc
+        raise UserError(f"--imu needs the foot-IMU simulator (pcc.simulator.foot_imu), which is not available: {exc}") from exc
     import h5py
     import numpy as np
 
@@ -39,7 +39,7 @@ def _attach_imu(path: Path, walk, person, seed: int, t0: float) -> None:
 
 def scene_person(person: str, *, imu: bool = False):
     """--person: a person, or None for `none` (an empty room, which has no foot IMU)."""
-    from simulator.config import load_person
+    from pcc.simulator.config import load_person
 
     if person.lower() == "none":
         if imu:
@@ -67,9 +67,9 @@ def scene_person(person: str, *, imu: bool = False):
 def simulate(out: Path, person: str, minutes: float, seed: int, scenario: str, no_pdr: bool, imu: bool,
              plot: Path | None, session: int, others: int, absent_fraction: float, quiet: bool) -> None:
     """Simulate a person walking through the passive UWB mesh; write the recording to OUT."""
-    from simulator.config import load_scenario
-    from simulator.mesh import MeshSimulator
-    from simulator.recording import check_output_path, n_frames_for, start_time_s, write_simulation
+    from pcc.simulator.config import load_scenario
+    from pcc.simulator.mesh import MeshSimulator
+    from pcc.simulator.recording import check_output_path, n_frames_for, start_time_s, write_simulation
 
     n = n_frames_for(minutes)
     if seed < 0:
@@ -81,9 +81,9 @@ def simulate(out: Path, person: str, minutes: float, seed: int, scenario: str, n
         raise UserError(f"--plot {plot}: folder {plot.parent} does not exist")
     if imu:
         try:
-            import simulator.foot_imu  # noqa: F401
+            import pcc.simulator.foot_imu  # noqa: F401
         except ImportError as exc:
-            raise UserError(f"--imu needs the foot-IMU simulator (simulator.foot_imu), which is not available: {exc}") from exc
+            raise UserError(f"--imu needs the foot-IMU simulator (pcc.simulator.foot_imu), which is not available: {exc}") from exc
     sim = MeshSimulator(scen, pers, seed=seed, session=session, others=others, absent_fraction=absent_fraction)
     t_start = time.perf_counter()
     bar = None
@@ -101,7 +101,7 @@ def simulate(out: Path, person: str, minutes: float, seed: int, scenario: str, n
     if imu:
         _attach_imu(out, walk, pers, seed, start_time_s(seed))
     if plot is not None:
-        from simulator.plot import plot_recording
+        from pcc.simulator.plot import plot_recording
 
         plot_recording(out, plot, scen, walk if pers is not None else None)  # nobody: no walk to draw
     sim_s = n / 40.0

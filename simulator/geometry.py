@@ -3,7 +3,7 @@
 A path is a polyline from the transmitter to the receiver; its delay is its length / c and its
 complex amplitude is the free-space factor lambda / (4 pi d) times the reflection coefficients and
 the carrier phase exp(-j 2 pi f_c tau). The polyline's straight segments are kept because the
-person shadows a path wherever it crosses one of them (`simulator.person`).
+person shadows a path wherever it crosses one of them (`pcc.simulator.person`).
 
 The room is a box [0, Lx] x [0, Ly] x [0, Lz]; the six planes are numbered
 0 x_min, 1 x_max, 2 y_min, 3 y_max, 4 floor, 5 ceiling.
@@ -16,8 +16,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from simulator.config import Scenario
-from simulator.constants import SPEED_OF_LIGHT_MPS, TAP_PERIOD_NS, WINDOW_TAPS
+from pcc.simulator.config import Scenario
+from pcc.simulator.constants import SPEED_OF_LIGHT_MPS, TAP_PERIOD_NS, WINDOW_TAPS
 
 PLANE_NAMES = ("x_min", "x_max", "y_min", "y_max", "floor", "ceiling")
 PLANE_AXIS = (0, 0, 1, 1, 2, 2)

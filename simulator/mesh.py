@@ -24,13 +24,13 @@ from scipy.signal import lfilter
 
 from pcc.dataset import NodeInfo
 from pcc.errors import UserError
-from simulator.config import Person, Scenario, available_people, load_person, load_scenario, parse_link
-from simulator.constants import FP_INDEX_SCALE, SPEED_OF_LIGHT_MPS, TAP_PERIOD_NS, WINDOW_TAPS
-from simulator.geometry import PathSet, static_paths
-from simulator.motion import PdrModel, Presence, Walk, Walker
-from simulator.person import EchoGeometry, Segments
-from simulator.pulse import Pulse
-from simulator.session import Environment, door_angle_deg, environment
+from pcc.simulator.config import Person, Scenario, available_people, load_person, load_scenario, parse_link
+from pcc.simulator.constants import FP_INDEX_SCALE, SPEED_OF_LIGHT_MPS, TAP_PERIOD_NS, WINDOW_TAPS
+from pcc.simulator.geometry import PathSet, static_paths
+from pcc.simulator.motion import PdrModel, Presence, Walk, Walker
+from pcc.simulator.person import EchoGeometry, Segments
+from pcc.simulator.pulse import Pulse
+from pcc.simulator.session import Environment, door_angle_deg, environment
 
 #: the window is rendered this many taps wider on each side, so the detector can move it
 MARGIN_BEFORE_TAPS = 3

@@ -3,7 +3,7 @@
 The walker steers towards random waypoints inside the zone with a limited turn rate, slows down
 for sharp turns, pauses now and then, and changes speed smoothly (acceleration-limited), so the
 path never jumps. Its gait phase advances at stride frequency = speed / stride length, which the
-foot-PDR model and the foot-IMU simulator (`simulator.foot_imu`) both follow.
+foot-PDR model and the foot-IMU simulator (`pcc.simulator.foot_imu`) both follow.
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from pcc.errors import UserError
-from simulator.config import Person, Zone
+from pcc.simulator.config import Person, Zone
 
 #: the waypoints keep this far from the zone's edge; the walker itself never leaves the zone
 _WAYPOINT_MARGIN_M = 0.2

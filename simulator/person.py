@@ -18,9 +18,9 @@ from __future__ import annotations
 import numpy as np
 from scipy.special import fresnel
 
-from simulator.config import Body, Scenario
-from simulator.constants import SPEED_OF_LIGHT_MPS
-from simulator.geometry import PLANE_AXIS, mirror, plane_roughness, roughness_factor
+from pcc.simulator.config import Body, Scenario
+from pcc.simulator.constants import SPEED_OF_LIGHT_MPS
+from pcc.simulator.geometry import PLANE_AXIS, mirror, plane_roughness, roughness_factor
 
 #: knife-edge contributions farther out than this Fresnel parameter are ignored (tapered from 3)
 _V_CUTOFF = 3.0

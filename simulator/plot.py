@@ -8,7 +8,7 @@ import numpy as np
 
 from pcc.dataset import read_recording
 from pcc.errors import UserError
-from simulator.config import Scenario, parse_link
+from pcc.simulator.config import Scenario, parse_link
 
 
 def plot_recording(recording_path: Path, png: Path, scenario: Scenario, walk=None, *, link: str | None = None,

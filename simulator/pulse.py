@@ -3,15 +3,15 @@
 The pulse is a sum of raised-cosine components at the channel's 499.2 MHz symbol rate; the first
 component is the line-of-sight pulse itself, later ones the ringing of antenna and front end that
 every real DW1000 capture shows a few nanoseconds after the peak (fitted to the real captures,
-`python -m simulator.calibration fit-pulse`). Time is measured in accumulator taps (1.0016 ns).
+`python -m pcc.simulator.calibration fit-pulse`). Time is measured in accumulator taps (1.0016 ns).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from simulator.config import Radio
-from simulator.constants import TAP_PERIOD_NS
+from pcc.simulator.config import Radio
+from pcc.simulator.constants import TAP_PERIOD_NS
 
 
 def raised_cosine(t_taps: np.ndarray, rate_per_tap: float, rolloff: float) -> np.ndarray:

@@ -12,10 +12,10 @@ import numpy as np
 from pcc.constants import SUPERFRAME_RATE_HZ, WINDOW_TAPS
 from pcc.dataset import Recording, RecordingMeta, RecordingWriter
 from pcc.errors import UserError
-from simulator.config import Person, Scenario, load_person, load_scenario
-from simulator.constants import TAP_PERIOD_NS
-from simulator.mesh import MeshSimulator
-from simulator.motion import Walk
+from pcc.simulator.config import Person, Scenario, load_person, load_scenario
+from pcc.simulator.constants import TAP_PERIOD_NS
+from pcc.simulator.mesh import MeshSimulator
+from pcc.simulator.motion import Walk
 
 RATE_HZ = SUPERFRAME_RATE_HZ
 #: recordings start at a fixed Unix time derived from the seed, so the same seed gives the same file

@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from pcc.errors import UserError
-from simulator.config import (
+from pcc.simulator.config import (
     AddChange,
     Change,
     ClutterJitterChange,

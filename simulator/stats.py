@@ -1,8 +1,8 @@
 """Figures the README quotes: how weak the passive signal is, how fast the simulator runs.
 
-    python -m simulator.stats passive [--seconds 60] [--seed 0]   # per person, both energies
-    python -m simulator.stats pdr [--minutes 5] [--seed 0]        # foot-PDR errors over 10 s
-    python -m simulator.stats speed [--minutes 2]                 # simulated s per wall s
+    python -m pcc.simulator.stats passive [--seconds 60] [--seed 0]   # per person, both energies
+    python -m pcc.simulator.stats pdr [--minutes 5] [--seed 0]        # foot-PDR errors over 10 s
+    python -m pcc.simulator.stats speed [--minutes 2]                 # simulated s per wall s
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from simulator.mesh import MeshSimulator
+from pcc.simulator.mesh import MeshSimulator
 
 
 @dataclass
@@ -75,7 +75,7 @@ def pdr_errors(person: str = "P0", minutes: float = 5.0, seed: int = 0, window_s
 
 def speed(minutes: float = 2.0, person: str = "P0", seed: int = 0) -> tuple[float, float]:
     """(wall seconds, simulated seconds per wall second) of writing a recording to a temp file."""
-    from simulator.recording import write_simulation
+    from pcc.simulator.recording import write_simulation
 
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
@@ -86,7 +86,7 @@ def speed(minutes: float = 2.0, person: str = "P0", seed: int = 0) -> tuple[floa
 
 
 def main(argv: list[str]) -> int:
-    ap = argparse.ArgumentParser(prog="python -m simulator.stats")
+    ap = argparse.ArgumentParser(prog="python -m pcc.simulator.stats")
     sub = ap.add_subparsers(dest="what", required=True)
     p = sub.add_parser("passive")
     p.add_argument("--seconds", type=float, default=60.0)

@@ -1,4 +1,4 @@
-"""Counters of the acquisition, folded into the typed `gateway.contract.AcquisitionHealth`.
+"""Counters of the acquisition, folded into the typed `pcc.gateway.contract.AcquisitionHealth`.
 
 Counters are plain integers bumped on the hot path (no locks: they are only written from the event
 loop, where the ports are read). `Acquisition.health()`

@@ -3,7 +3,7 @@
 Each node gets a `NodeSession` that keeps it configured and running (PROTOCOL.md section 3): the
 HELLO/INFO handshake, CONFIG and SCHEDULE with acknowledgement and retransmission, START, then
 liveness (probes, silence timeout, resets) and reconnection with back-off. The superframe timing
-it is configured with comes from `gateway.acquisition.tdma`.
+it is configured with comes from `pcc.gateway.acquisition.tdma`.
 """
 
 from __future__ import annotations
@@ -14,8 +14,8 @@ import logging
 import time
 from collections.abc import Callable
 
-from firmware_protocol.codec import encode
-from firmware_protocol.messages import (
+from pcc.firmware_protocol.wire.codec import encode
+from pcc.firmware_protocol.wire.messages import (
     DW1000_DEVICE_ID,
     PROTOCOL_MAJOR,
     PROTOCOL_MINOR,
@@ -34,13 +34,13 @@ from firmware_protocol.messages import (
     Status,
     Stop,
 )
-from firmware_protocol.messages import NodeState as ProtoNodeState
-from firmware_protocol.messages import Slot as ProtoSlot
-from firmware_protocol.registry import handler_table, spec_of
-from gateway.acquisition.health import NodeCounters
-from gateway.acquisition.serial_link import FrameLog, LinkError, SerialLink
-from gateway.acquisition.settings import MeshConfig, NodeConfig
-from gateway.acquisition.tdma import SlotTable
+from pcc.firmware_protocol.wire.messages import NodeState as ProtoNodeState
+from pcc.firmware_protocol.wire.messages import Slot as ProtoSlot
+from pcc.firmware_protocol.wire.registry import handler_table, spec_of
+from pcc.gateway.acquisition.health import NodeCounters
+from pcc.gateway.acquisition.serial_link import FrameLog, LinkError, SerialLink
+from pcc.gateway.acquisition.settings import MeshConfig, NodeConfig
+from pcc.gateway.acquisition.tdma import SlotTable
 
 log = logging.getLogger(__name__)
 

@@ -31,7 +31,7 @@ def record(out_path: Path, seconds: float, config_path: Path | None, node_urls: 
 
     Prints, as its last line, a JSON object: frames, seconds, rate_hz, complete, degraded, out.
     """
-    from gateway.acquisition.settings import load_mesh_config
+    from pcc.gateway.acquisition.settings import load_mesh_config
 
     if not seconds > 0:
         raise UserError(f"--seconds must be positive, got {seconds}")
@@ -45,8 +45,8 @@ def record(out_path: Path, seconds: float, config_path: Path | None, node_urls: 
 
 
 async def _record(config, out_path: Path, seconds: float, chunk_frames: int, quiet: bool) -> dict:
-    from gateway.acquisition.recorder import EpochRecorder
-    from gateway.acquisition.runner import Acquisition
+    from pcc.gateway.acquisition.recorder import EpochRecorder
+    from pcc.gateway.acquisition.runner import Acquisition
 
     acq = Acquisition(config)
     recorder: EpochRecorder | None = None

@@ -21,10 +21,10 @@ from pathlib import Path
 
 import numpy as np
 
-from gateway.acquisition.ring_buffer import epochs_from_recording
-from gateway.acquisition.settings import MeshConfig
-from gateway.contract import DIAG_FIELDS, Epoch
 from pcc.dataset import NodeInfo, RecordingMeta, RecordingWriter, read_recording
+from pcc.gateway.acquisition.ring_buffer import epochs_from_recording
+from pcc.gateway.acquisition.settings import MeshConfig
+from pcc.gateway.contract import DIAG_FIELDS, Epoch
 
 
 def recording_meta(config: MeshConfig, *, scenario: str = "live") -> RecordingMeta:

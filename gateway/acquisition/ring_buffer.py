@@ -29,8 +29,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gateway.contract import DIAG_DTYPE, DIAG_FIELDS, DiagRecords, Epoch
 from pcc.constants import WINDOW_TAPS as CIR_TAPS
+from pcc.gateway.contract import DIAG_DTYPE, DIAG_FIELDS, DiagRecords, Epoch
 
 SEQ_MOD = 1 << 32
 AGE_NEVER = np.iinfo(np.uint16).max

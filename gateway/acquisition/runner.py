@@ -26,15 +26,16 @@ from collections.abc import Awaitable, Callable
 
 import numpy as np
 
-from firmware_protocol.codec import encode
-from firmware_protocol.messages import FINAL_SINCE_MINOR, CirFlags, CirReport, Sync
-from gateway.acquisition.health import RateMeter, monotonic_to_unix
-from gateway.acquisition.node_session import NodeSession, NodeState
-from gateway.acquisition.ring_buffer import RingBuffer
-from gateway.acquisition.settings import MeshConfig
-from gateway.acquisition.tdma import SuperframeClock, compute_slot_table
-from gateway.acquisition.window import align_window
-from gateway.contract import (
+from pcc.errors import UserError
+from pcc.firmware_protocol.wire.codec import encode
+from pcc.firmware_protocol.wire.messages import FINAL_SINCE_MINOR, CirFlags, CirReport, Sync
+from pcc.gateway.acquisition.health import RateMeter, monotonic_to_unix
+from pcc.gateway.acquisition.node_session import NodeSession, NodeState
+from pcc.gateway.acquisition.ring_buffer import RingBuffer
+from pcc.gateway.acquisition.settings import MeshConfig
+from pcc.gateway.acquisition.tdma import SuperframeClock, compute_slot_table
+from pcc.gateway.acquisition.window import align_window
+from pcc.gateway.contract import (
     DIAG_FIELDS,
     LINK_MISSING_AFTER_FRAMES,
     AcquisitionHealth,
@@ -45,7 +46,6 @@ from gateway.contract import (
     NodeHealth,
     SuperframeHealth,
 )
-from pcc.errors import UserError
 
 log = logging.getLogger(__name__)
 

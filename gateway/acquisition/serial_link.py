@@ -36,9 +36,9 @@ from typing import NamedTuple
 
 import serial
 
-from firmware_protocol.codec import FRAME_OVERHEAD_BYTES, StreamDecoder, decode_all
-from firmware_protocol.messages import Message
-from firmware_protocol.registry import summary
+from pcc.firmware_protocol.wire.codec import FRAME_OVERHEAD_BYTES, StreamDecoder, decode_all
+from pcc.firmware_protocol.wire.messages import Message
+from pcc.firmware_protocol.wire.registry import summary
 
 log = logging.getLogger(__name__)
 

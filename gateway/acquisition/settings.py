@@ -29,10 +29,10 @@ from pydantic import (
 )
 from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
 
-from gateway.acquisition.tdma import compute_slot_table
-from gateway.settings_file import check_sections, file_layer, layered_sources, read_toml_file, table
 from pcc.constants import LINKS, N_NODES, WINDOW_TAPS
 from pcc.errors import UserError
+from pcc.gateway.acquisition.tdma import compute_slot_table
+from pcc.gateway.settings_file import check_sections, file_layer, layered_sources, read_toml_file, table
 
 CIR_TAPS = WINDOW_TAPS
 N_NODES_DEFAULT = N_NODES

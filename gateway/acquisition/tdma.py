@@ -6,7 +6,7 @@ origin, so a late wake-up never shifts the ones after it (no cumulative drift), 
 than a period skips the missed sequence numbers instead of bunching them up.
 
 Pure timing: nothing here knows the protocol or the serial links, and the mesh settings reach it
-only through the `SlotPlan` protocol (so `gateway.acquisition.settings` can validate a table
+only through the `SlotPlan` protocol (so `pcc.gateway.acquisition.settings` can validate a table
 without an import cycle).
 """
 
@@ -20,7 +20,7 @@ from typing import Protocol
 
 
 class SlotPlan(Protocol):
-    """What the slot table is computed from (a `gateway.acquisition.settings.MeshConfig`)."""
+    """What the slot table is computed from (a `pcc.gateway.acquisition.settings.MeshConfig`)."""
 
     superframe_rate_hz: float
     sync_margin_s: float

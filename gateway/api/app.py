@@ -16,15 +16,15 @@ from fastapi.middleware.cors import CORSMiddleware
 from fastapi.staticfiles import StaticFiles
 from prometheus_client import CollectorRegistry
 
-from gateway.api import calibration, dashboard, health, model, occupancy, position, ws, zones
-from gateway.api.access import AccessMiddleware, access_policy
-from gateway.api.errors import install_error_handlers
-from gateway.api.limits import BodySizeLimit
-from gateway.api.metrics import GatewayCollector
-from gateway.service.gateway import Gateway
-from gateway.service.inference import MeshSpec
-from gateway.service.mqtt_settings import MqttSettings
-from gateway.service.settings import ServeSettings
+from pcc.gateway.api import calibration, dashboard, health, model, occupancy, position, ws, zones
+from pcc.gateway.api.access import AccessMiddleware, access_policy
+from pcc.gateway.api.errors import install_error_handlers
+from pcc.gateway.api.limits import BodySizeLimit
+from pcc.gateway.api.metrics import GatewayCollector
+from pcc.gateway.service.gateway import Gateway
+from pcc.gateway.service.inference import MeshSpec
+from pcc.gateway.service.mqtt_settings import MqttSettings
+from pcc.gateway.service.settings import ServeSettings
 
 API_DESCRIPTION = """Positions of a person from passive channel charting on a DW1000 UWB mesh.
 
@@ -80,8 +80,8 @@ def _document_websocket_messages(app: FastAPI) -> None:
     """Add the /ws message models to the OpenAPI components (FastAPI lists only HTTP routes')."""
     from fastapi.openapi.utils import get_openapi
 
-    from gateway.api.schemas import PositionOut
-    from gateway.service.health import HealthMessage
+    from pcc.gateway.api.schemas import PositionOut
+    from pcc.gateway.service.health import HealthMessage
 
     def openapi() -> dict:
         if app.openapi_schema is None:

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from fastapi import APIRouter, Depends, status
 
-from gateway.api.deps import BEARER, CalibratorDep
-from gateway.api.schemas import (
+from pcc.gateway.api.deps import BEARER, CalibratorDep
+from pcc.gateway.api.schemas import (
     CalibrateRequest,
     CalibrateResponse,
     CalibrationOut,
@@ -13,7 +13,7 @@ from gateway.api.schemas import (
     ChartPoint,
     ErrorOut,
 )
-from gateway.service.calibrator import CalibrationPoint
+from pcc.gateway.service.calibrator import CalibrationPoint
 
 router = APIRouter(tags=["calibration"])
 

@@ -2,7 +2,7 @@
 
 A router asks for the part it works with (`CalibratorDep`, `ModelsDep`, ...) rather than reaching
 into the gateway; every one of them answers 503 while the gateway is starting or stopping. The
-tokens themselves are checked for every request by `gateway.api.access.AccessMiddleware` (reads
+tokens themselves are checked for every request by `pcc.gateway.api.access.AccessMiddleware` (reads
 and changes alike); `BEARER` only tells `/docs` which endpoints take a token.
 """
 
@@ -13,11 +13,11 @@ from typing import Annotated
 from fastapi import Depends, HTTPException, Request, status
 from fastapi.security import HTTPBearer
 
-from gateway.service.bus import Bus
-from gateway.service.calibrator import Calibrator
-from gateway.service.gateway import Gateway
-from gateway.service.model_manager import ModelManager
-from gateway.service.zone_service import ZoneService
+from pcc.gateway.service.bus import Bus
+from pcc.gateway.service.calibrator import Calibrator
+from pcc.gateway.service.gateway import Gateway
+from pcc.gateway.service.model_manager import ModelManager
+from pcc.gateway.service.zone_service import ZoneService
 
 BEARER = HTTPBearer(auto_error=False, description="PCC_API_TOKEN (changes) or PCC_READ_TOKEN (reads); see docs/api.md")
 

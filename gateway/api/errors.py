@@ -1,6 +1,6 @@
 """The one place where the service's refusals become HTTP status codes.
 
-Routers call the service and let its exceptions (`gateway.service.errors`) propagate; each is
+Routers call the service and let its exceptions (`pcc.gateway.service.errors`) propagate; each is
 answered here as `{"detail": message}` with its status. Request bodies that fail validation are
 answered here too, without echoing the input back.
 """
@@ -12,7 +12,7 @@ from fastapi.encoders import jsonable_encoder
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 
-from gateway.service.errors import InvalidRequest, NotFound, NotReady, ServiceError, StorageUnavailable
+from pcc.gateway.service.errors import InvalidRequest, NotFound, NotReady, ServiceError, StorageUnavailable
 
 STATUS_OF: dict[type[ServiceError], int] = {
     InvalidRequest: 422,

@@ -6,10 +6,10 @@ from fastapi import APIRouter, Request
 from fastapi.responses import Response
 from prometheus_client import CONTENT_TYPE_LATEST, generate_latest
 
-from gateway.api.deps import GatewayDep
-from gateway.api.schemas import MeshOut
-from gateway.service.floor_plan import outline_of, walk_zone_for
-from gateway.service.health import GatewayHealth
+from pcc.gateway.api.deps import GatewayDep
+from pcc.gateway.api.schemas import MeshOut
+from pcc.gateway.service.floor_plan import outline_of, walk_zone_for
+from pcc.gateway.service.health import GatewayHealth
 
 router = APIRouter(tags=["health"])
 

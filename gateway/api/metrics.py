@@ -2,7 +2,7 @@
 
 Names follow Prometheus conventions: base units in the name (`_seconds`), counters exposed with
 `_total` (prometheus-client appends it to a CounterMetricFamily), latencies as histograms (observed
-per superframe in `gateway.service.latency`), no per-person or per-zone labels.
+per superframe in `pcc.gateway.service.latency`), no per-person or per-zone labels.
 """
 
 from __future__ import annotations

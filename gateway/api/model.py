@@ -4,9 +4,9 @@ from __future__ import annotations
 
 from fastapi import APIRouter, Depends
 
-from gateway.api.deps import BEARER, ModelsDep
-from gateway.api.schemas import ErrorOut, ModelOut, ModelSwapRequest
-from gateway.service.model_manager import ModelManager
+from pcc.gateway.api.deps import BEARER, ModelsDep
+from pcc.gateway.api.schemas import ErrorOut, ModelOut, ModelSwapRequest
+from pcc.gateway.service.model_manager import ModelManager
 
 router = APIRouter(tags=["model"])
 

@@ -11,9 +11,9 @@ from __future__ import annotations
 from fastapi import APIRouter, Depends, status
 from pydantic import BaseModel, ConfigDict, Field
 
-from gateway.api.deps import BEARER, GatewayDep
-from gateway.api.schemas import ErrorOut
-from gateway.service.health import OccupancyHealth
+from pcc.gateway.api.deps import BEARER, GatewayDep
+from pcc.gateway.api.schemas import ErrorOut
+from pcc.gateway.service.health import OccupancyHealth
 
 router = APIRouter(tags=["occupancy"])
 

@@ -10,10 +10,10 @@ from fastapi import APIRouter, Query, Request
 from fastapi.responses import Response, StreamingResponse
 from sqlalchemy.exc import SQLAlchemyError
 
-from gateway.api.deps import GatewayDep
-from gateway.api.schemas import ErrorOut, LoggedPosition, PositionLogOut, PositionOut
-from gateway.service.errors import InvalidRequest, NotReady, StorageUnavailable
-from gateway.service.gateway import Gateway
+from pcc.gateway.api.deps import GatewayDep
+from pcc.gateway.api.schemas import ErrorOut, LoggedPosition, PositionLogOut, PositionOut
+from pcc.gateway.service.errors import InvalidRequest, NotReady, StorageUnavailable
+from pcc.gateway.service.gateway import Gateway
 
 router = APIRouter(tags=["position"])
 

@@ -6,7 +6,7 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from gateway.service.health import ActiveTransform
+from pcc.gateway.service.health import ActiveTransform
 
 
 class _In(BaseModel):

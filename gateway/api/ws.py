@@ -1,6 +1,6 @@
 """`WS /ws`: every position, zone events and a health message at least once a second, as JSON text.
 
-Each connection reads from its own bounded queue (`gateway.service.bus`): when this client is slow its
+Each connection reads from its own bounded queue (`pcc.gateway.service.bus`): when this client is slow its
 oldest messages are dropped; the pipeline and the other clients never wait for it.
 """
 
@@ -11,7 +11,7 @@ import contextlib
 
 from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 
-from gateway.api.access import websocket_first_message_auth
+from pcc.gateway.api.access import websocket_first_message_auth
 
 router = APIRouter(tags=["position"])
 

@@ -2,18 +2,18 @@
 
 Mutations need the API token; a refused zone (422: self-intersecting, degenerate, outside the room,
 NaN, a duplicate name) is refused before anything is stored. The checks and the hysteresis are in
-`gateway.service.zones`, the zone set of the running gateway in `gateway.service.zone_service`;
-their refusals become status codes in `gateway.api.errors`.
+`pcc.gateway.service.zones`, the zone set of the running gateway in `pcc.gateway.service.zone_service`;
+their refusals become status codes in `pcc.gateway.api.errors`.
 """
 
 from __future__ import annotations
 
 from fastapi import APIRouter, Depends, Query, Response, status
 
-from gateway.api.deps import BEARER, GatewayDep, ZonesDep
-from gateway.api.schemas import ErrorOut, OccupancyOut, ZoneEventOut, ZoneIn, ZoneOut
-from gateway.service.zone_service import ZoneInput, ZoneService
-from gateway.service.zones import Zone
+from pcc.gateway.api.deps import BEARER, GatewayDep, ZonesDep
+from pcc.gateway.api.schemas import ErrorOut, OccupancyOut, ZoneEventOut, ZoneIn, ZoneOut
+from pcc.gateway.service.zone_service import ZoneInput, ZoneService
+from pcc.gateway.service.zones import Zone
 
 router = APIRouter(tags=["zones"])
 

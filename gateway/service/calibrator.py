@@ -14,12 +14,12 @@ from dataclasses import dataclass
 import numpy as np
 from sqlalchemy.exc import SQLAlchemyError
 
-from gateway.service.db import Store
-from gateway.service.db.store import CalibrationData
-from gateway.service.errors import InvalidRequest, NotFound, StorageUnavailable
-from gateway.service.inference import LoadedModel
-from gateway.service.positions import PositionEstimator, Transform
-from models.affine import CalibrationError, fit_transform
+from pcc.gateway.service.db import Store
+from pcc.gateway.service.db.store import CalibrationData
+from pcc.gateway.service.errors import InvalidRequest, NotFound, StorageUnavailable
+from pcc.gateway.service.inference import LoadedModel
+from pcc.gateway.service.positions import PositionEstimator, Transform
+from pcc.runtime.affine import CalibrationError, fit_transform
 
 
 @dataclass(frozen=True)
@@ -133,7 +133,7 @@ class Calibrator:
 def _check_spread(chart: np.ndarray, kind: str) -> None:
     """Refuse chart points whose spread is negligible next to the coordinates themselves.
 
-    `models.affine` judges degeneracy relative to the points' own spread, so three points that
+    `pcc.runtime.affine` judges degeneracy relative to the points' own spread, so three points that
     differ only by float rounding (a person who never moved) would pass and give a wild fit.
     """
     if len(chart) < 2 or not np.isfinite(chart).all():

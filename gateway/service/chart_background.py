@@ -1,6 +1,6 @@
 """The room's own empty-room background for `complex_residual` charts, kept up to date while it is empty.
 
-A `complex_residual` model subtracts the mean aligned report of the empty room (`models.background`).
+A `complex_residual` model subtracts the mean aligned report of the empty room (`pcc.runtime.background`).
 The one in `model.json` is the training day's; a later day's room differs (furniture, doors, the
 clutter's centimetre jitter redraws the static carrier phases), and the chart holds only with that
 day's background subtracted (issue 12: 0.16-0.19 m on unseen days against 1.15-1.77 m for a chart
@@ -31,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-from models.background import BackgroundMean, align_reports, check_background
+from pcc.runtime.background import BackgroundMean, align_reports, check_background
 
 log = logging.getLogger(__name__)
 

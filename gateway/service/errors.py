@@ -1,4 +1,4 @@
-"""What the service refuses, as domain exceptions; `gateway.api.errors` maps each to one HTTP status.
+"""What the service refuses, as domain exceptions; `pcc.gateway.api.errors` maps each to one HTTP status.
 
 The service never speaks HTTP: a router calls it and lets these propagate, so the same refusal
 reads the same from every endpoint (and from a replay or a test that drives the service directly).

@@ -21,7 +21,7 @@ def walk_zone_for(settings) -> list[list[float]] | None:
     if settings.walk_zone_m:
         return [[float(x), float(y)] for x, y in settings.walk_zone_m]
     if settings.simulate:
-        from simulator import load_scenario
+        from pcc.simulator import load_scenario
 
         zone = load_scenario(settings.simulate_scenario).zone
         (x0, x1), (y0, y1) = zone.x_m, zone.y_m

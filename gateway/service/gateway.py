@@ -7,9 +7,9 @@
     epoch source --on_event--> MeshEventLog (node and link state changes)
 
 `Gateway` composes the parts and owns their life cycle and the per-epoch hot path; each part has
-one job and is what the routers receive (`gateway.api.deps`): `Calibrator` (reference points ->
+one job and is what the routers receive (`pcc.gateway.api.deps`): `Calibrator` (reference points ->
 transform), `ModelManager` (which model serves, hot swaps), `PositionLog`, `MeshEventLog`. It knows
-the acquisition only through `gateway.contract`; replay drives the same object with epochs from a
+the acquisition only through `pcc.gateway.contract`; replay drives the same object with epochs from a
 recording, so live and replayed positions come out of the same code.
 """
 
@@ -27,12 +27,12 @@ from collections.abc import Callable
 import numpy as np
 import orjson
 
-from gateway.contract import Epoch, EpochSource, EventCallback
-from gateway.service.bus import Bus
-from gateway.service.calibrator import Calibrator
-from gateway.service.chart_background import ChartBackground
-from gateway.service.db import Store
-from gateway.service.health import (
+from pcc.gateway.contract import Epoch, EpochSource, EventCallback
+from pcc.gateway.service.bus import Bus
+from pcc.gateway.service.calibrator import Calibrator
+from pcc.gateway.service.chart_background import ChartBackground
+from pcc.gateway.service.db import Store
+from pcc.gateway.service.health import (
     ActiveTransform,
     ClientsHealth,
     GatewayHealth,
@@ -44,21 +44,21 @@ from gateway.service.health import (
     PositionsHealth,
     ZonesHealth,
 )
-from gateway.service.inference import InferenceWorker, LoadedModel, MeshSpec, percentile_ms
-from gateway.service.latency import LatencyHistograms
-from gateway.service.mesh_events import MeshEventLog
-from gateway.service.model_manager import SHIPPED_MODEL_DIR, ModelManager, find_default_model
-from gateway.service.mqtt import MqttPublisher
-from gateway.service.mqtt_settings import MqttSettings
-from gateway.service.position_log import PositionLog
-from gateway.service.positions import Position, PositionEstimator, Transform
-from gateway.service.retention import RetentionRule
-from gateway.service.room import RoomMonitor, ignore_areas_for, ignored_taps
-from gateway.service.settings import ServeSettings
-from gateway.service.zone_service import ZoneService, room_for
-from gateway.service.zones import ZoneEvent
-from models.environment import InputStats
-from models.presence import PresenceState
+from pcc.gateway.service.inference import InferenceWorker, LoadedModel, MeshSpec, percentile_ms
+from pcc.gateway.service.latency import LatencyHistograms
+from pcc.gateway.service.mesh_events import MeshEventLog
+from pcc.gateway.service.model_manager import SHIPPED_MODEL_DIR, ModelManager, find_default_model
+from pcc.gateway.service.mqtt import MqttPublisher
+from pcc.gateway.service.mqtt_settings import MqttSettings
+from pcc.gateway.service.position_log import PositionLog
+from pcc.gateway.service.positions import Position, PositionEstimator, Transform
+from pcc.gateway.service.retention import RetentionRule
+from pcc.gateway.service.room import RoomMonitor, ignore_areas_for, ignored_taps
+from pcc.gateway.service.settings import ServeSettings
+from pcc.gateway.service.zone_service import ZoneService, room_for
+from pcc.gateway.service.zones import ZoneEvent
+from pcc.runtime.environment import InputStats
+from pcc.runtime.presence import PresenceState
 
 __all__ = ["Gateway", "SHIPPED_MODEL_DIR", "find_default_model"]
 

@@ -25,7 +25,7 @@ from __future__ import annotations
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
-from gateway.service.mqtt_topics import Topics
+from pcc.gateway.service.mqtt_topics import Topics
 
 
 @dataclass(frozen=True)

@@ -1,6 +1,6 @@
 """The typed health of the whole gateway: `GET /health` and the WebSocket health message.
 
-The acquisition's part (nodes, links, superframes) comes from `gateway.contract` as it is; the
+The acquisition's part (nodes, links, superframes) comes from `pcc.gateway.contract` as it is; the
 service adds what it sees itself (positions, inference, model, calibration, clients, position log).
 One pydantic model for both transports, so the OpenAPI document describes what /ws sends too.
 """
@@ -11,7 +11,7 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, Field
 
-from gateway.contract import LinkHealth, NodeHealth, SuperframeHealth
+from pcc.gateway.contract import LinkHealth, NodeHealth, SuperframeHealth
 
 
 class ActiveTransform(BaseModel):
@@ -58,7 +58,7 @@ class PositionLogHealth(BaseModel):
     pending: int = 0
     written: int = 0
     dropped: int = 0
-    pruned: int = 0  # deleted or thinned by the retention rule (gateway.service.retention)
+    pruned: int = 0  # deleted or thinned by the retention rule (pcc.gateway.service.retention)
     errors: int = 0
 
 

@@ -3,7 +3,7 @@
 Two rules shape this module:
 
 * **A model is refused before it serves, never after.** `load_model` validates `model.json`
-  (`models.model_dir`), checks it against the mesh the gateway runs (the model's links must all
+  (`pcc.runtime.model_dir`), checks it against the mesh the gateway runs (the model's links must all
   exist, the CIR window and the first-path tap must be the same as the mesh delivers, the
   normalisation constants must be finite), builds the onnxruntime session, checks the graph's
   input and output against `model.json`, and warms it up: a model that fails any step raises a
@@ -40,12 +40,12 @@ from pathlib import Path
 import numpy as np
 import onnxruntime as ort
 
-from gateway.contract import Epoch
-from models.model_dir import ModelDirError, ModelInfo, load_model_dir
-from models.onnx_session import SessionConfig, make_session
-from models.preprocessing import CirPreprocessor, PreprocessingError
 from pcc.constants import WINDOW_TAPS
 from pcc.errors import UserError
+from pcc.gateway.contract import Epoch
+from pcc.runtime.model_dir import ModelDirError, ModelInfo, load_model_dir
+from pcc.runtime.onnx_session import SessionConfig, make_session
+from pcc.runtime.preprocessing import CirPreprocessor, PreprocessingError
 
 WARMUP_RUNS = 3
 TIMED_RUNS = 10  # after the warm-up: the median is `run_ms`, which decides inline or threaded
@@ -67,7 +67,7 @@ class MeshSpec:
 
     @classmethod
     def from_config(cls, config) -> MeshSpec:
-        """From a `gateway.acquisition.settings.MeshConfig`."""
+        """From a `pcc.gateway.acquisition.settings.MeshConfig`."""
         return cls(
             links=tuple(config.links),
             window_taps=int(config.radio.cir_taps),

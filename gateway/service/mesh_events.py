@@ -1,4 +1,4 @@
-"""Node and link state changes, as the acquisition reports them (`gateway.contract.MeshEvent`),
+"""Node and link state changes, as the acquisition reports them (`pcc.gateway.contract.MeshEvent`),
 written to the database's node_events / link_events tables.
 
 The acquisition calls `record` on the event loop where it sees the change; the rows are written
@@ -10,9 +10,9 @@ from __future__ import annotations
 import asyncio
 import logging
 
-from gateway.contract import MeshEvent
-from gateway.service.db import Store
-from gateway.service.health import MeshEventsHealth
+from pcc.gateway.contract import MeshEvent
+from pcc.gateway.service.db import Store
+from pcc.gateway.service.health import MeshEventsHealth
 
 log = logging.getLogger(__name__)
 

@@ -14,11 +14,11 @@ from pathlib import Path
 
 from sqlalchemy.exc import SQLAlchemyError
 
-from gateway.service.calibrator import Calibrator
-from gateway.service.db import Store
-from gateway.service.errors import InvalidRequest, StorageUnavailable
-from gateway.service.inference import LoadedModel, MeshSpec, ModelError, load_model
-from gateway.service.positions import Transform
+from pcc.gateway.service.calibrator import Calibrator
+from pcc.gateway.service.db import Store
+from pcc.gateway.service.errors import InvalidRequest, StorageUnavailable
+from pcc.gateway.service.inference import LoadedModel, MeshSpec, ModelError, load_model
+from pcc.gateway.service.positions import Transform
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 SHIPPED_MODEL_DIR = REPO_ROOT / "models" / "pretrained"

@@ -33,9 +33,9 @@ from collections import OrderedDict, deque
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from gateway.service.ha_discovery import ZoneRef, discovery_payload, discovery_topic
-from gateway.service.mqtt_settings import MqttSettings
-from gateway.service.mqtt_topics import Topics
+from pcc.gateway.service.ha_discovery import ZoneRef, discovery_payload, discovery_topic
+from pcc.gateway.service.mqtt_settings import MqttSettings
+from pcc.gateway.service.mqtt_topics import Topics
 
 log = logging.getLogger("pcc.gateway.mqtt")
 

@@ -1,6 +1,6 @@
 """Settings of the MQTT publisher: the `[mqtt]` table, `PCC_MQTT_*` variables, `--mqtt-url`.
 
-Same layering as the service settings (`gateway.settings_file`): file, then environment, then the
+Same layering as the service settings (`pcc.gateway.settings_file`): file, then environment, then the
 command line, each winning over the one before. Unknown keys in the table are refused, so a typo
 (`topic_prefx`) is an error at start, not a silently ignored setting. No URL: no MQTT.
 """
@@ -16,7 +16,7 @@ from urllib.parse import unquote, urlsplit
 from pydantic import Field, SecretStr, field_validator, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
-from gateway.settings_file import load_table_settings
+from pcc.gateway.settings_file import load_table_settings
 
 _TOPIC_LEVEL = re.compile(r"^[A-Za-z0-9_-]+$")
 _TOPIC_PATH = re.compile(r"^[A-Za-z0-9_-]+(/[A-Za-z0-9_-]+)*$")

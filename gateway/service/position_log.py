@@ -13,11 +13,11 @@ import asyncio
 import logging
 import math
 
-from gateway.service.db import Store
-from gateway.service.health import PositionLogHealth
-from gateway.service.positions import Position
-from gateway.service.retention import PrunePlan, RetentionRule
-from gateway.service.write_queue import WriteQueue
+from pcc.gateway.service.db import Store
+from pcc.gateway.service.health import PositionLogHealth
+from pcc.gateway.service.positions import Position
+from pcc.gateway.service.retention import PrunePlan, RetentionRule
+from pcc.gateway.service.write_queue import WriteQueue
 
 log = logging.getLogger(__name__)
 

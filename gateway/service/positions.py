@@ -224,7 +224,7 @@ class PositionEstimator:
         x = y = None
         if transform is not None:
             (a, b, c), (d, e, f) = transform.coefficients
-            rx, ry = a * u + b * v + c, d * u + e * v + f  # models.affine.apply, for one point
+            rx, ry = a * u + b * v + c, d * u + e * v + f  # pcc.runtime.affine.apply, for one point
             recent = self._recent_raw
             while recent and (t - recent[0][0] > self.speed_baseline_s or t < recent[0][0]):
                 recent.popleft()

@@ -1,11 +1,11 @@
 """The room around the mesh: is anyone there, and has the room changed since the model's training?
 
 One `RoomMonitor` per gateway, fed every epoch in the inference thread: the level-normalised
-magnitudes are computed once and go to the occupancy detector (`models.presence`) and to a slow
-running mean compared with the model's training room (`models.environment`). The empty-room
+magnitudes are computed once and go to the occupancy detector (`pcc.runtime.presence`) and to a slow
+running mean compared with the model's training room (`pcc.runtime.environment`). The empty-room
 background is kept in the data directory, so a restart does not forget it; `capture_background`
 measures it on purpose while the installer keeps the room empty. A `complex_residual` chart's
-empty room (`gateway.service.chart_background`) is captured and learnt from the same frames.
+empty room (`pcc.gateway.service.chart_background`) is captured and learnt from the same frames.
 """
 
 from __future__ import annotations
@@ -17,10 +17,11 @@ from pathlib import Path
 
 import numpy as np
 
-from gateway.contract import Epoch
-from gateway.service.chart_background import ChartBackground
-from models.environment import ENVIRONMENT_WARNING_SCORE, InputStats
-from models.presence import (
+from pcc.errors import UserError
+from pcc.gateway.contract import Epoch
+from pcc.gateway.service.chart_background import ChartBackground
+from pcc.runtime.environment import ENVIRONMENT_WARNING_SCORE, InputStats
+from pcc.runtime.presence import (
     Background,
     PresenceDetector,
     PresenceSettings,
@@ -28,7 +29,6 @@ from models.presence import (
     area_taps,
     normalised_magnitudes,
 )
-from pcc.errors import UserError
 
 log = logging.getLogger(__name__)
 
@@ -41,7 +41,7 @@ def ignore_areas_for(settings) -> list[list[tuple[float, float]]]:
     if settings.presence_ignore_areas_m is not None:
         return settings.presence_ignore_areas_m
     if settings.simulate:
-        from simulator import load_scenario
+        from pcc.simulator import load_scenario
 
         door = load_scenario(settings.simulate_scenario).door
         return [door.swept_area()] if door is not None else []
@@ -53,7 +53,7 @@ def ignored_taps(areas: list, mesh) -> np.ndarray | None:
     areas); UserError when an area is not a polygon or the mesh's nodes have no positions."""
     if not areas:
         return None
-    from gateway.service.zones import ZoneError, polygon_from_points
+    from pcc.gateway.service.zones import ZoneError, polygon_from_points
 
     try:
         polygons = [polygon_from_points(a, f"presence_ignore_areas_m[{i}]") for i, a in enumerate(areas)]

@@ -1,6 +1,6 @@
 """Settings of the gateway service (everything `pcc serve` needs beyond the mesh).
 
-Same layering as the mesh configuration (`gateway.acquisition.settings`): the `[serve]` table of the TOML file,
+Same layering as the mesh configuration (`pcc.gateway.acquisition.settings`): the `[serve]` table of the TOML file,
 then `PCC_*` environment variables, then command-line options, each winning over the one before.
 Validated once here; a bad value is refused at start with a message that names it.
 """
@@ -13,7 +13,7 @@ from typing import Any
 from pydantic import Field
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
-from gateway.settings_file import load_table_settings
+from pcc.gateway.settings_file import load_table_settings
 
 
 class ServeSettings(BaseSettings):
@@ -28,7 +28,7 @@ class ServeSettings(BaseSettings):
     model_dir: Path | None = Field(None, description="model directory; default: the last active one in the database")
     api_token: str | None = Field(None, repr=False, description="when set, mutating endpoints need `Authorization: Bearer <token>`")
     read_token: str | None = Field(None, repr=False, description="reads positions, health, history; needed (or the "
-                                   "API token) for every read when listening beyond loopback (gateway.api.access)")
+                                   "API token) for every read when listening beyond loopback (pcc.gateway.api.access)")
     public_read: bool = Field(False, description="beyond loopback, serve reads without a token (the operator's choice)")
     ssl_certfile: Path | None = Field(None, description="TLS certificate (PEM): uvicorn serves https and wss")
     ssl_keyfile: Path | None = Field(None, description="TLS private key (PEM), with ssl_certfile")
@@ -68,7 +68,7 @@ class ServeSettings(BaseSettings):
     position_log_flush_s: float = Field(1.0, gt=0)
     position_log_retention_s: float = Field(86400.0, ge=0, description="0 keeps every position")
     position_log_full_rate_s: float = Field(3600.0, ge=0, description="the newest rows kept at full rate "
-                                            "(gateway.service.retention)")
+                                            "(pcc.gateway.service.retention)")
     position_log_downsample_s: float = Field(1.0, ge=0, description="older rows: one per this many seconds "
                                              "(0: all until the retention)")
     position_log_prune_every_s: float = Field(60.0, gt=0, description="data time between two prunes")

@@ -1,6 +1,6 @@
 """The zones of a running gateway: the stored set, its checks, the tracker and the event log.
 
-    API --create/replace/delete--> check (gateway.service.zones) --> database --> tracker, listeners
+    API --create/replace/delete--> check (pcc.gateway.service.zones) --> database --> tracker, listeners
     inference thread --annotate(position message)--> tracker.update --> `zones` + events
     event loop --publish(events)--> bus ("zone") and the zone_events table (batched, off the loop)
 
@@ -19,10 +19,11 @@ import shapely
 from shapely.geometry.base import BaseGeometry
 from sqlalchemy.exc import IntegrityError, SQLAlchemyError
 
-from gateway.service.errors import InvalidRequest, NotFound, StorageUnavailable
-from gateway.service.health import ZonesHealth
-from gateway.service.write_queue import WriteQueue
-from gateway.service.zones import (
+from pcc.errors import UserError
+from pcc.gateway.service.errors import InvalidRequest, NotFound, StorageUnavailable
+from pcc.gateway.service.health import ZonesHealth
+from pcc.gateway.service.write_queue import WriteQueue
+from pcc.gateway.service.zones import (
     Zone,
     ZoneError,
     ZoneEvent,
@@ -31,7 +32,6 @@ from gateway.service.zones import (
     polygon_from_points,
     room_polygon,
 )
-from pcc.errors import UserError
 
 MAX_PENDING_EVENTS = 100_000
 #: a real mesh's nodes hang on or near the walls: the room is taken as their outline grown by this
@@ -61,7 +61,7 @@ def room_for(settings, mesh) -> BaseGeometry | None:
         except ZoneError as exc:
             raise UserError(f"invalid serve settings: {exc}") from None
     if settings.simulate:
-        from simulator import load_scenario
+        from pcc.simulator import load_scenario
 
         size = load_scenario(settings.simulate_scenario).room.size_m
         return room_polygon(size[0], size[1])

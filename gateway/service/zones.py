@@ -37,7 +37,7 @@ import shapely
 from shapely.geometry import Polygon
 from shapely.geometry.base import BaseGeometry
 
-from gateway.service.errors import InvalidRequest
+from pcc.gateway.service.errors import InvalidRequest
 
 DEFAULT_MARGIN_M = 0.2
 DEFAULT_DWELL_S = 1.0

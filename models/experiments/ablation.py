@@ -10,9 +10,9 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-from models.experiments import plots
-from models.experiments.runner import Table, Workspace, epochs_done
-from models.links import subset_names
+from pcc.models.experiments import plots
+from pcc.models.experiments.runner import Table, Workspace, epochs_done
+from pcc.models.links import subset_names
 
 CHART_CONFIGS: tuple[str, ...] = ("st_0", "st_1", "ac_2_s", "ac_2_l")
 
@@ -44,7 +44,7 @@ def steps(configs: Sequence[str]) -> int:
 
 
 def run(ws: Workspace, configs: Sequence[str] | None = None) -> dict:
-    from models.model_dir import load_model_dir
+    from pcc.runtime.model_dir import load_model_dir
 
     configs = list(configs or subset_names())
     ws.plan(steps(configs), "experiment ablation")

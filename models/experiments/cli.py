@@ -13,8 +13,8 @@ from pathlib import Path
 
 import click
 
-from models.experiments import NAMES
 from pcc.errors import UserError
+from pcc.models.experiments import NAMES
 
 
 @click.command(name="experiment")
@@ -27,14 +27,14 @@ from pcc.errors import UserError
 @click.option("--quiet", is_flag=True, help="no progress bars")
 def experiment(name: str, out: Path, quick: bool, device: str, quiet: bool) -> None:
     """Run experiment NAME: the paper's (windows, ablation) or ours (references, pdr, environment, smoothing)."""
-    from models.experiments.runner import Workspace, recipe_for
+    from pcc.models.experiments.runner import Workspace, recipe_for
 
     if device == "cuda":
         import torch
 
         if not torch.cuda.is_available():
             raise UserError("--device cuda: no CUDA GPU is available to torch on this machine (use --device cpu)")
-    module = importlib.import_module(f"models.experiments.{name}")
+    module = importlib.import_module(f"pcc.models.experiments.{name}")
     if hasattr(module, "check"):
         module.check()  # an experiment that cannot run here says so before it simulates anything
     workspace = Workspace(out, recipe_for(quick, device), progress=not quiet)

@@ -24,15 +24,15 @@ from pathlib import Path
 
 import numpy as np
 
-from models.experiments import plots
-from models.experiments.runner import SCENARIO, SEEDS, TEST_PEOPLE, Table, Workspace
 from pcc.errors import UserError
+from pcc.models.experiments import plots
+from pcc.models.experiments.runner import SCENARIO, SEEDS, TEST_PEOPLE, Table, Workspace
 
 SESSIONS: tuple[int, ...] = (1, 2, 3, 4)
 
 
 def sessions_supported() -> bool:
-    from simulator.recording import simulate_recording
+    from pcc.simulator.recording import simulate_recording
 
     return "session" in inspect.signature(simulate_recording).parameters
 
@@ -74,7 +74,7 @@ def environment_of(path: Path) -> list:
 
 def _recording(ws: Workspace, person: str, minutes: float, stem: str, scenario, session: int) -> Path:
     from pcc.dataset import write_recording
-    from simulator.recording import simulate_recording
+    from pcc.simulator.recording import simulate_recording
 
     seed = SEEDS[person]
     return ws.make_recording(f"{person}-{minutes:g}min-seed{seed}-{stem}", lambda p: write_recording(
@@ -83,7 +83,7 @@ def _recording(ws: Workspace, person: str, minutes: float, stem: str, scenario, 
 
 def only_these_changes(changes: list) -> object:
     """The office scenario naming exactly `changes` itself (validated, so each is a typed change)."""
-    from simulator.config import Scenario, load_scenario
+    from pcc.simulator.config import Scenario, load_scenario
 
     return Scenario.model_validate({**load_scenario(SCENARIO).model_dump(), "changes": changes})
 

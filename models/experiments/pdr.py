@@ -25,8 +25,8 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from models.experiments import plots
-from models.experiments.runner import SEEDS, TRAIN_PERSON, Table, Workspace
+from pcc.models.experiments import plots
+from pcc.models.experiments.runner import SEEDS, TRAIN_PERSON, Table, Workspace
 
 SCALE_ERRORS: tuple[float, ...] = (0.03, 0.1, 0.2, 0.3)
 DRIFTS_DPM: tuple[float, ...] = (3, 10, 20, 45)
@@ -57,7 +57,7 @@ def linked_recording(path: Path, base: Path, velocity_mps: np.ndarray | None) ->
 
 
 def _exact_person():
-    from simulator.config import PdrErrors, load_person
+    from pcc.simulator.config import PdrErrors, load_person
 
     zero = PdrErrors(scale_error_range=(0.0, 0.0), heading_drift_dpm_sigma=0.0, heading_random_walk_dpsm=0.0,
                      noise_swing_mps=0.0, noise_stance_mps=0.0)
@@ -66,8 +66,8 @@ def _exact_person():
 
 def _imu_recording(ws: Workspace, minutes: float, seed: int) -> Path:
     """P0's walk with a simulated foot IMU and `pcc pdr`'s velocity, made by the two commands themselves."""
-    from models.pdr_cli import pdr
-    from simulator.cli import simulate
+    from pcc.models.pdr_cli import pdr
+    from pcc.simulator.cli import simulate
 
     def write(path: Path) -> None:
         with contextlib.redirect_stdout(sys.stderr):  # their summaries are not this command's last line

@@ -11,8 +11,8 @@ from pathlib import Path
 
 import numpy as np
 
-from models.evaluate import position_colours
-from models.experiments.runner import CachedEvaluation
+from pcc.models.evaluate import position_colours
+from pcc.models.experiments.runner import CachedEvaluation
 
 
 def pyplot():

@@ -10,8 +10,8 @@ from K = 2 .. 50 reference samples of P0's training part, picked three ways:
 * `even in time`: what `pcc train` does (K frames evenly spaced in time).
 
 Each reference point is the mean chart and position over +-0.25 s around its frame
-(`models.train.fit_reference_transform`, what `POST /calibrate` with intervals does). K = 2 cannot
-determine an affine map (6 unknowns): it uses the similarity fit (4 unknowns, `models.affine`).
+(`pcc.models.train.fit_reference_transform`, what `POST /calibrate` with intervals does). K = 2 cannot
+determine an affine map (6 unknowns): it uses the similarity fit (4 unknowns, `pcc.runtime.affine`).
 """
 
 from __future__ import annotations
@@ -20,10 +20,10 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from models import affine
-from models.experiments import plots
-from models.experiments.runner import Table, Workspace, score
-from models.train import fit_reference_transform, reference_indices, reference_windows
+from pcc.models.experiments import plots
+from pcc.models.experiments.runner import Table, Workspace, score
+from pcc.models.train import fit_reference_transform, reference_indices, reference_windows
+from pcc.runtime import affine
 
 COUNTS: tuple[int, ...] = (2, 3, 4, 5, 7, 10, 15, 20, 30, 40, 50)
 DRAWS = 20

@@ -6,9 +6,9 @@ result is already there is skipped, so a rerun after an interruption resumes whe
 training cut mid-way continues from its `checkpoint.pt` (`pcc train --resume`). Experiments that
 run in the same DIR share their cache: the window sweep's 10 s model is the ablation's full mesh.
 
-Everything is built from the project's own pieces: `simulator.recording.write_simulation` for the
-recordings, `models.train.train` for the models (the same code as `pcc train`),
-`models.evaluate.evaluate` for the scores (ONNX, as the gateway serves the model).
+Everything is built from the project's own pieces: `pcc.simulator.recording.write_simulation` for the
+recordings, `pcc.models.train.train` for the models (the same code as `pcc train`),
+`pcc.models.evaluate.evaluate` for the scores (ONNX, as the gateway serves the model).
 """
 
 from __future__ import annotations
@@ -127,7 +127,7 @@ class Table:
 
 @dataclass
 class CachedEvaluation:
-    """What `models.evaluate.evaluate` returns, kept on disk (npz) so that reruns skip it."""
+    """What `pcc.models.evaluate.evaluate` returns, kept on disk (npz) so that reruns skip it."""
 
     summary: dict
     chart: np.ndarray
@@ -138,8 +138,8 @@ class CachedEvaluation:
 
 
 def score(estimate_m: np.ndarray, position_m: np.ndarray) -> dict[str, float]:
-    """MAE and CE90 (m) of estimates against the reference, NaN rows left out (`models.metrics`)."""
-    from models import metrics
+    """MAE and CE90 (m) of estimates against the reference, NaN rows left out (`pcc.models.metrics`)."""
+    from pcc.models import metrics
 
     finite = np.isfinite(position_m).all(axis=1) & np.isfinite(estimate_m).all(axis=1)
     mae, ce90 = metrics.mae_ce90(metrics.position_errors_m(estimate_m[finite], position_m[finite]))
@@ -242,9 +242,9 @@ class Workspace:
 
     def simulated_recording(self, person, minutes: float, seed: int, *, tag: str = "", pdr: bool = True) -> Path:
         """`pcc simulate`'s recording (streamed chunk by chunk); `person` a name or a `Person`."""
-        from simulator.config import load_person, load_scenario
-        from simulator.mesh import MeshSimulator
-        from simulator.recording import write_simulation
+        from pcc.simulator.config import load_person, load_scenario
+        from pcc.simulator.mesh import MeshSimulator
+        from pcc.simulator.recording import write_simulation
 
         name = person if isinstance(person, str) else person.name
         stem = f"{name}-{minutes:g}min-seed{seed}" + (f"-{tag}" if tag else "")
@@ -264,9 +264,9 @@ class Workspace:
     # ------------------------------------------------------------------ models
     def model(self, key: str, data: Path, *, method: str = "pcc", window_s: float = 10.0, links: str = "full",
               seed: int = 0) -> Path:
-        """A model directory trained by `models.train.train` with this recipe, or the cached one."""
-        from models.model_dir import MODEL_JSON, MODEL_ONNX
-        from models.train import CHECKPOINT, TrainConfig, train
+        """A model directory trained by `pcc.models.train.train` with this recipe, or the cached one."""
+        from pcc.models.train import CHECKPOINT, TrainConfig, train
+        from pcc.runtime.model_dir import MODEL_JSON, MODEL_ONNX
 
         out = self.cache / "models" / key
         if key in self._models_seen:
@@ -295,8 +295,8 @@ class Workspace:
 
     # ------------------------------------------------------------------ evaluations
     def evaluation(self, model_dir: Path, data: Path) -> CachedEvaluation:
-        """`models.evaluate.evaluate` of a model on a recording, cached beside the models."""
-        from models.evaluate import evaluate
+        """`pcc.models.evaluate.evaluate` of a model on a recording, cached beside the models."""
+        from pcc.models.evaluate import evaluate
 
         path = self.cache / "evaluations" / f"{model_dir.name}__{data.stem}.npz"
         if path.exists() and path.stat().st_mtime >= (model_dir / "model.onnx").stat().st_mtime:

@@ -13,9 +13,9 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from gateway.service.positions import ConstantVelocityKalman
-from models.experiments import plots
-from models.experiments.runner import CachedEvaluation, Table, Workspace, score
+from pcc.gateway.service.positions import ConstantVelocityKalman
+from pcc.models.experiments import plots
+from pcc.models.experiments.runner import CachedEvaluation, Table, Workspace, score
 
 #: (accel_sigma_mps2, measurement_sigma_m); the first is the gateway's default
 SETTINGS: tuple[tuple[float, float], ...] = ((1.0, 0.25), (0.5, 0.25), (2.0, 0.25), (1.0, 0.1), (1.0, 0.5))

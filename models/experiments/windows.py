@@ -12,8 +12,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from models.experiments import plots
-from models.experiments.runner import Table, Workspace, epochs_done, score
+from pcc.models.experiments import plots
+from pcc.models.experiments.runner import Table, Workspace, epochs_done, score
 
 WINDOWS_S: tuple[float, ...] = (1, 2, 3, 4, 5, 10, 20, 30, 40, 50, 60, 70)
 CHART_WINDOWS_S: tuple[float, ...] = (2, 10, 40)

@@ -20,8 +20,8 @@ import numpy as np
 from scipy.ndimage import minimum_filter1d
 from scipy.spatial.transform import Rotation
 
-from models.pdr.constants import GRAVITY_MPS2, STATIC_ACC_DEV_MAX_MPS2, STATIC_GYR_MAX_DPS
 from pcc.errors import UserError
+from pcc.models.pdr.constants import GRAVITY_MPS2, STATIC_ACC_DEV_MAX_MPS2, STATIC_GYR_MAX_DPS
 
 
 @dataclass(frozen=True)

@@ -17,8 +17,8 @@ from typing import Protocol
 import h5py
 import numpy as np
 
-from models.pdr.constants import ACC_UNITS, AXES, GYR_UNITS, TIME_COLUMNS
 from pcc.errors import UserError
+from pcc.models.pdr.constants import ACC_UNITS, AXES, GYR_UNITS, TIME_COLUMNS
 
 IMU_GROUP = "imu"
 

@@ -7,19 +7,19 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from models.pdr import kalman
-from models.pdr.alignment import Alignment, align, static_mask
-from models.pdr.constants import MIN_DURATION_S
-from models.pdr.io import ImuSamples
-from models.pdr.resample import (
+from pcc.errors import UserError
+from pcc.models.pdr import kalman
+from pcc.models.pdr.alignment import Alignment, align, static_mask
+from pcc.models.pdr.constants import MIN_DURATION_S
+from pcc.models.pdr.io import ImuSamples
+from pcc.models.pdr.resample import (
     OffsetEstimate,
     body_velocity,
     coarse_offset,
     estimate_offset,
     resample_to_frames,
 )
-from models.pdr.validation import ImuCheck, check_imu
-from pcc.errors import UserError
+from pcc.models.pdr.validation import ImuCheck, check_imu
 
 
 @dataclass

@@ -23,8 +23,8 @@ import numpy as np
 from scipy.interpolate import PchipInterpolator
 from scipy.ndimage import uniform_filter1d
 
-from models.pdr.constants import MIN_FOOTHOLDS, OFFSET_SEARCH_S, STAND_MARGIN_S, STAND_MIN_S
 from pcc.errors import UserError
+from pcc.models.pdr.constants import MIN_FOOTHOLDS, OFFSET_SEARCH_S, STAND_MARGIN_S, STAND_MIN_S
 
 
 def footholds(t_s: np.ndarray, foot_xy_m: np.ndarray, zupts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -12,7 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from models.pdr.constants import (
+from pcc.errors import UserError
+from pcc.models.pdr.constants import (
     ACC_NORM_TOLERANCE,
     GAP_FACTOR,
     GRAVITY_MPS2,
@@ -24,8 +25,7 @@ from models.pdr.constants import (
     WALKING_ACC_STD_MIN_MPS2,
     WALKING_GYR_P99_MIN_DPS,
 )
-from models.pdr.io import ImuSamples
-from pcc.errors import UserError
+from pcc.models.pdr.io import ImuSamples
 
 RAD_TO_DEG = GYR_UNITS["rads"]
 

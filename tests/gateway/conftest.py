@@ -34,8 +34,8 @@ def model_dir(tmp_path):
 @pytest.fixture
 def make_server(tmp_path):
     """Start live gateways (real uvicorn, real SQLite file); all are stopped at the end."""
-    from gateway.api.app import create_app
-    from gateway.service.settings import ServeSettings
+    from pcc.gateway.api.app import create_app
+    from pcc.gateway.service.settings import ServeSettings
     from tests.support.gateway import MESH, LiveServer
 
     servers = []

@@ -10,8 +10,8 @@ from pathlib import Path
 import pytest
 import yaml
 
-from gateway.service.settings import load_serve_settings
 from pcc.errors import UserError
+from pcc.gateway.service.settings import load_serve_settings
 from tests.support.gateway import make_model_dir
 from tests.support.procs import run_pcc
 
@@ -55,7 +55,7 @@ def test_serve_refuses_a_corrupt_model_with_one_line(tmp_path):
 
 
 def test_demo_says_what_is_missing_or_serves_calibrated_with_a_token(tmp_path):
-    from gateway.cli import missing_for_demo
+    from pcc.gateway.cli import missing_for_demo
     from tests.support.procs import Proc, _read_until, wait_for_position
 
     if missing_for_demo():
@@ -80,7 +80,7 @@ def test_demo_says_what_is_missing_or_serves_calibrated_with_a_token(tmp_path):
 
 def test_replay_prints_json_last_line(tmp_path):
     from pcc.dataset import write_recording
-    from simulator import load_person, load_scenario, simulate_recording
+    from pcc.simulator import load_person, load_scenario, simulate_recording
 
     rec = simulate_recording(load_scenario("office"), load_person("P1"), minutes=0.1, seed=2, pdr=False)
     write_recording(tmp_path / "r.h5", rec)
@@ -109,8 +109,8 @@ def test_docker_files():
 
 
 def test_the_gateway_never_imports_torch():
-    code = ("import sys, gateway.api.app, gateway.cli, gateway.replay_cli, gateway.service.gateway, gateway.service.inference; "
-            "from gateway.service.gateway import find_default_model; "
+    code = ("import sys, pcc.gateway.api.app, pcc.gateway.cli, pcc.gateway.replay_cli, pcc.gateway.service.gateway, pcc.gateway.service.inference; "
+            "from pcc.gateway.service.gateway import find_default_model; "
             "assert 'torch' not in sys.modules, sorted(m for m in sys.modules if m.startswith('torch'))")
     r = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr

@@ -1,5 +1,5 @@
-"""The gateway's two halves stay apart: the service (and the HTTP layer on it) knows the acquisition
-only through `gateway.contract`, and nothing in the gateway needs torch (docs/ARCHITECTURE.md)."""
+"""The layers stay apart (docs/ARCHITECTURE.md): one import name, `pcc`; the gateway's two halves
+meet only in `pcc.gateway.contract`; nothing in the gateway needs torch."""
 
 from __future__ import annotations
 
@@ -30,7 +30,7 @@ def test_service_and_api_import_nothing_of_the_acquisition_but_the_contract():
     files = sorted((GATEWAY / "service").rglob("*.py")) + sorted((GATEWAY / "api").rglob("*.py"))
     assert len(files) > 10  # the scan found the halves
     for path in files:
-        bad = sorted(m for m in imported_modules(path) if m == "gateway.acquisition" or m.startswith("gateway.acquisition."))
+        bad = sorted(m for m in imported_modules(path) if m == "pcc.gateway.acquisition" or m.startswith("pcc.gateway.acquisition."))
         if bad:
             offenders[str(path.relative_to(REPO))] = bad
     assert offenders == {}
@@ -39,7 +39,7 @@ def test_service_and_api_import_nothing_of_the_acquisition_but_the_contract():
 def test_the_acquisition_imports_nothing_of_the_service():
     offenders = {}
     for path in sorted((GATEWAY / "acquisition").rglob("*.py")):
-        bad = sorted(m for m in imported_modules(path) if m.startswith(("gateway.service", "gateway.api")))
+        bad = sorted(m for m in imported_modules(path) if m.startswith(("pcc.gateway.service", "pcc.gateway.api")))
         if bad:
             offenders[str(path.relative_to(REPO))] = bad
     assert offenders == {}
@@ -47,15 +47,45 @@ def test_the_acquisition_imports_nothing_of_the_service():
 
 def test_the_scan_sees_a_forbidden_import(tmp_path):
     probe = tmp_path / "probe.py"
-    probe.write_text("def f():\n    from gateway.acquisition.ring_buffer import RingBuffer\n")
-    assert "gateway.acquisition.ring_buffer" in imported_modules(probe)
+    probe.write_text("def f():\n    from pcc.gateway.acquisition.ring_buffer import RingBuffer\n")
+    assert "pcc.gateway.acquisition.ring_buffer" in imported_modules(probe)
 
 
 def test_serving_loads_neither_torch_nor_the_acquisition():
     """At run time too: the app, the service and replay's model path load without either."""
-    code = ("import sys, gateway.api.app, gateway.service.gateway, gateway.service.inference; "
-            "from gateway.service.gateway import find_default_model; "
-            "bad = sorted(m for m in sys.modules if m.startswith(('torch', 'gateway.acquisition'))); "
+    code = ("import sys, pcc.gateway.api.app, pcc.gateway.service.gateway, pcc.gateway.service.inference; "
+            "from pcc.gateway.service.gateway import find_default_model; "
+            "bad = sorted(m for m in sys.modules if m.startswith(('torch', 'pcc.gateway.acquisition'))); "
             "assert not bad, bad")
     r = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
+
+
+#: the design card's folders and the import name each installs as (setup.py)
+FOLDERS = {"pcc": "pcc", "simulator": "pcc.simulator", "firmware_protocol": "pcc.firmware_protocol",
+           "gateway": "pcc.gateway", "runtime": "pcc.runtime", "models": "pcc.models"}
+SCANNED = [*FOLDERS, "tests", "bench", "docker", "migrations"]
+
+
+def python_files() -> list[Path]:
+    return [p for folder in SCANNED for p in sorted((REPO / folder).rglob("*.py"))]
+
+
+def test_one_import_name():
+    """Nothing imports the folders by their own names: they install as parts of `pcc` only."""
+    old = tuple(name for name in FOLDERS if name != "pcc")
+    offenders = {}
+    for path in python_files():
+        bad = sorted(m for m in imported_modules(path) if m.split(".")[0] in old)
+        if bad:
+            offenders[str(path.relative_to(REPO))] = bad
+    assert len(python_files()) > 200
+    assert offenders == {}
+
+
+def test_the_build_installs_one_name():
+    import setup  # noqa: F401 - setup.py at the repository root, read for its package map
+
+    assert set(setup.PARTS) == set(FOLDERS.values())
+    assert all(p == "pcc" or p.startswith("pcc.") for p in setup.packages)
+    assert {p.split(".")[0] for p in setup.packages} == {"pcc"}

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from models.affine import CalibrationError, apply, fit_affine, fit_similarity, fit_transform
+from pcc.runtime.affine import CalibrationError, apply, fit_affine, fit_similarity, fit_transform
 
 
 def _random_points(n, seed=0):

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from models.augment import Augmenter, parse_augment
+from pcc.models.augment import Augmenter, parse_augment
 
 
 def _x(n=64, links=3, taps=90, seed=0):

@@ -1,12 +1,12 @@
-"""models/background.py: reports aligned by FP_INDEX and first-path phase, and the complex
+"""runtime/background.py: reports aligned by FP_INDEX and first-path phase, and the complex
 empty-room residual (what bench/compare_background_subtraction.py --mode complex feeds the chart)."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from models.background import BackgroundMean, align_reports, empty_room_background, residual_magnitude
-from simulator import simulate_recording
+from pcc.runtime.background import BackgroundMean, align_reports, empty_room_background, residual_magnitude
+from pcc.simulator import simulate_recording
 from tests.support.real_dw1000 import LOS, load_capture
 
 FIRST = 5

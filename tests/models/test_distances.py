@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from models.distances import DistanceError, PairSampler, beta_weight, cumulative_displacement
+from pcc.models.distances import DistanceError, PairSampler, beta_weight, cumulative_displacement
 
 
 def test_cumulative_displacement_by_hand():

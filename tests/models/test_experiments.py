@@ -11,11 +11,11 @@ import h5py
 import numpy as np
 import pytest
 
-from models.data import prepare
-from models.experiments import environment, pdr, references, runner, smoothing, windows
-from models.experiments.runner import Recipe, Workspace
 from pcc.cli import main
 from pcc.errors import UserError
+from pcc.models.data import prepare
+from pcc.models.experiments import environment, pdr, references, runner, smoothing, windows
+from pcc.models.experiments.runner import Recipe, Workspace
 
 TINY = Recipe("tiny", "lite", epochs=1, lr=1e-3, train_minutes=0.4, test_minutes=(0.2, 0.2), width=8)
 

@@ -12,8 +12,8 @@ import h5py
 import numpy as np
 import pytest
 
-from models.model_dir import load_model_dir
-from models.train import TrainConfig, reference_indices, reference_windows, train
+from pcc.models.train import TrainConfig, reference_indices, reference_windows, train
+from pcc.runtime.model_dir import load_model_dir
 from tests.support.h5reads import record_reads
 
 REFERENCE_POINTS = 20

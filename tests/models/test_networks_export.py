@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 import torch
 
-from models.export import compare_onnx_torch, export_onnx, onnx_session
-from models.networks import build_network, count_parameters
+from pcc.models.export import compare_onnx_torch, export_onnx, onnx_session
+from pcc.models.networks import build_network, count_parameters
 
 
 def test_paper_network_has_about_five_million_parameters_for_14_links():

@@ -7,8 +7,8 @@ import sys
 import numpy as np
 import pytest
 
-from models.model_dir import IoInfo, ModelDirError, ModelInfo, load_model_dir, save_model_info
-from models.preprocessing import CirPreprocessor, PreprocessingError
+from pcc.runtime.model_dir import IoInfo, ModelDirError, ModelInfo, load_model_dir, save_model_info
+from pcc.runtime.preprocessing import CirPreprocessor, PreprocessingError
 
 LINKS = ["0-1", "0-2", "1-2"]
 
@@ -55,7 +55,7 @@ def _fp_index(shape, seed=0):
 
 def _complex_residual(cir, **kw) -> CirPreprocessor:
     """A complex_residual preprocessor whose background is the mean aligned frame of `cir`."""
-    from models.background import align_reports, empty_room_background
+    from pcc.runtime.background import align_reports, empty_room_background
 
     background = empty_room_background(align_reports(cir, _fp_index(cir.shape[:2], seed=9), 5))
     return CirPreprocessor(links=LINKS, kind="complex_residual", background=background, first_path_tap=5, **kw)
@@ -149,14 +149,14 @@ def test_load_model_dir_errors_name_the_problem(tmp_path):
 
 
 def test_torch_free_modules_do_not_import_torch():
-    code = "import sys, models, models.preprocessing, models.model_dir, models.affine; print('torch' in sys.modules)"
+    code = "import sys, models, pcc.runtime.preprocessing, pcc.runtime.model_dir, pcc.runtime.affine; print('torch' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
 
 
 def test_link_subsets_resolve_from_the_recording_layout():
-    from models.links import resolve_links, subset_names
     from pcc.errors import UserError
+    from pcc.models.links import resolve_links, subset_names
     from tests.support.synth import LINKS, NODES
 
     assert subset_names()[0] == "full" and len(subset_names()) == 10
@@ -222,7 +222,7 @@ def test_complex_residual_subtracts_the_room_it_is_given_and_round_trips(tmp_pat
     np.testing.assert_array_equal(again.background, pre.background)
     np.testing.assert_array_equal(again.transform(cir, fp_index=fp), x)
     # another room: the input is measured against its background, not the training day's
-    from models.background import align_reports
+    from pcc.runtime.background import align_reports
 
     other_room = np.zeros_like(pre.background)  # nothing to take away: the aligned report itself
     np.testing.assert_allclose(pre.with_background(other_room).transform(cir, fp_index=fp),

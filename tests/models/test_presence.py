@@ -1,4 +1,4 @@
-"""The occupancy detector (models/presence.py) and the environment-change score on simulated rooms.
+"""The occupancy detector (runtime/presence.py) and the environment-change score on simulated rooms.
 
 Short recordings of sessions the detector never saw; the figures on longer ones are in
 bench/test_presence.py and docs/presence.md.
@@ -10,8 +10,9 @@ import numpy as np
 import pytest
 from shapely.geometry import Polygon, box
 
-from models.environment import ENVIRONMENT_WARNING_SCORE, InputStats
-from models.presence import (
+from pcc.constants import LINKS
+from pcc.runtime.environment import ENVIRONMENT_WARNING_SCORE, InputStats
+from pcc.runtime.presence import (
     PULSE_HALF_WIDTH_TAPS,
     Background,
     PresenceDetector,
@@ -20,8 +21,7 @@ from models.presence import (
     detect,
     presence_metrics,
 )
-from pcc.constants import LINKS
-from simulator import load_scenario, simulate_recording
+from pcc.simulator import load_scenario, simulate_recording
 
 SETTINGS = PresenceSettings()
 
@@ -77,7 +77,7 @@ def test_a_detector_without_background_needs_a_shape():
 def test_environment_change_separates_the_training_room_from_another_day():
     train = simulate_recording("office", "P0", minutes=1.0, seed=30, pdr=False, session=0)
     stats = InputStats.fit(train.cir)
-    from models.presence import normalised_magnitudes
+    from pcc.runtime.presence import normalised_magnitudes
 
     for session, changed in ((0, False), (3, True)):
         live = simulate_recording("office", "P1", minutes=1.0, seed=31, pdr=False, session=session)

@@ -10,9 +10,9 @@ SERVE_WITHOUT_TORCH = f"""
 import sys
 import numpy as np
 import onnxruntime as ort
-from models.model_dir import load_model_dir
-from models.preprocessing import CirPreprocessor
-from models.affine import apply
+from pcc.runtime.model_dir import load_model_dir
+from pcc.runtime.preprocessing import CirPreprocessor
+from pcc.runtime.affine import apply
 m = load_model_dir({str(PRETRAINED)!r})
 pre = CirPreprocessor.from_model_info(m.info)
 rng = np.random.default_rng(0)
@@ -30,7 +30,7 @@ print("torch" in sys.modules)
 
 
 def test_shipped_model_is_small_and_describes_its_training():
-    from models.model_dir import load_model_dir
+    from pcc.runtime.model_dir import load_model_dir
 
     model = load_model_dir(PRETRAINED)
     size = sum(p.stat().st_size for p in PRETRAINED.iterdir() if p.is_file())

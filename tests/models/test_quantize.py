@@ -10,9 +10,9 @@ import numpy as np
 import onnx
 import pytest
 
-from gateway.service.gateway import find_default_model
-from models.model_dir import load_model_dir
 from pcc.cli import main
+from pcc.gateway.service.gateway import find_default_model
+from pcc.runtime.model_dir import load_model_dir
 from tests.support.quantized import CALIBRATION_FRAMES, simulated_recording
 from tests.support.require import require_mark
 
@@ -54,7 +54,7 @@ def test_int8_draws_the_fp32_chart_on_another_person(int8_dir, tmp_path_factory)
     """Agreement relative to the chart's own spread, so that it holds whatever the shipped model's
     accuracy on the current simulator (bench/test_quantized.py asserts the MAE bound of issue 17
     on 2-minute recordings)."""
-    from models.quantize import chart_difference, recording_tensors, run_charts
+    from pcc.models.quantize import chart_difference, recording_tensors, run_charts
 
     info = load_model_dir(SHIPPED).info
     other = simulated_recording(tmp_path_factory.mktemp("quant") / "p1.h5", person="P1", minutes=0.25, seed=4)
@@ -66,12 +66,12 @@ def test_int8_draws_the_fp32_chart_on_another_person(int8_dir, tmp_path_factory)
 
 
 def test_quantize_needs_no_torch_and_the_gateway_not_quantize():
-    code = ("import sys, models.quantize, models.cli; "
+    code = ("import sys, pcc.models.quantize, pcc.models.cli; "
             "assert 'torch' not in sys.modules, sorted(m for m in sys.modules if m.startswith('torch'))")
     r = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
-    code = ("import sys, gateway.api.app, gateway.cli, gateway.replay_cli, gateway.service.gateway; "
-            "assert 'models.quantize' not in sys.modules and 'onnxruntime.quantization' not in sys.modules")
+    code = ("import sys, pcc.gateway.api.app, pcc.gateway.cli, pcc.gateway.replay_cli, pcc.gateway.service.gateway; "
+            "assert 'pcc.models.quantize' not in sys.modules and 'onnxruntime.quantization' not in sys.modules")
     r = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
 

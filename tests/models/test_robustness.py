@@ -4,9 +4,9 @@ import h5py
 import numpy as np
 import pytest
 
-from models.model_dir import load_model_dir
-from models.robustness import change_scenario, pdr_validation_loss, refit_scores
-from models.train import TrainConfig, train
+from pcc.models.robustness import change_scenario, pdr_validation_loss, refit_scores
+from pcc.models.train import TrainConfig, train
+from pcc.runtime.model_dir import load_model_dir
 
 
 @pytest.fixture(scope="module")
@@ -57,8 +57,8 @@ def test_the_complex_residual_recipe_trains_from_an_empty_room_and_is_scored_in_
                                                                                       synth_test, tmp_path):
     """`pcc train --normalise complex_residual --empty-room`: the training room's background lands in
     model.json; evaluation may subtract another room's instead (`--empty-room`, as the gateway does)."""
-    from models.evaluate import evaluate
     from pcc.errors import UserError
+    from pcc.models.evaluate import evaluate
 
     out = tmp_path / "cx"
     train(TrainConfig(data=synth_train, out=out, epochs=2, width=4, lr=3e-3, seed=0, progress=False,

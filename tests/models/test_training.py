@@ -6,10 +6,10 @@ import h5py
 import numpy as np
 import pytest
 
-from models.metrics import chart_quality
-from models.model_dir import load_model_dir
-from models.train import TrainConfig, infer, train
 from pcc.cli import main
+from pcc.models.metrics import chart_quality
+from pcc.models.train import TrainConfig, infer, train
+from pcc.runtime.model_dir import load_model_dir
 from tests.support.synth import make_recording
 
 
@@ -29,8 +29,8 @@ def test_pcc_smoke_training_loss_falls_and_chart_beats_shuffled(synth_train, tmp
     # chart quality on the training recording against a shuffled chart
     import torch
 
-    from models.data import prepare
-    from models.networks import build_network
+    from pcc.models.data import prepare
+    from pcc.models.networks import build_network
 
     data = prepare(synth_train, model.info.links)
     net = build_network("lite", 14, width=8)

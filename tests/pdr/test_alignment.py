@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from models.pdr.alignment import align, gravity_rotation
 from pcc.errors import UserError
-from simulator.foot_imu import simulate_foot_imu
+from pcc.models.pdr.alignment import align, gravity_rotation
+from pcc.simulator.foot_imu import simulate_foot_imu
 from tests.support.walks import sim_walk
 
 

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from simulator.foot_imu import GRAVITY_MPS2, ImuSpec, simulate_foot_imu
+from pcc.simulator.foot_imu import GRAVITY_MPS2, ImuSpec, simulate_foot_imu
 from tests.support.walks import sim_walk, still_walk
 
 

@@ -10,11 +10,11 @@ import h5py
 import numpy as np
 import pytest
 
-from models.pdr import kalman
-from models.pdr.io import ImuSamples, read_imu, write_imu, write_imu_csv
-from models.pdr.pipeline import estimate_velocity
 from pcc.cli import main
-from simulator.foot_imu import simulate_foot_imu
+from pcc.models.pdr import kalman
+from pcc.models.pdr.io import ImuSamples, read_imu, write_imu, write_imu_csv
+from pcc.models.pdr.pipeline import estimate_velocity
+from pcc.simulator.foot_imu import simulate_foot_imu
 from tests.support.h5reads import record_reads
 from tests.support.walks import window_errors
 

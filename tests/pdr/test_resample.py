@@ -4,9 +4,15 @@ import h5py
 import numpy as np
 import pytest
 
-from models.pdr.resample import body_velocity, cir_activity, estimate_offset, footholds, resample_to_frames
-from models.pdr_cli import _cir_activity_chunked
 from pcc.errors import UserError
+from pcc.models.pdr.resample import (
+    body_velocity,
+    cir_activity,
+    estimate_offset,
+    footholds,
+    resample_to_frames,
+)
+from pcc.models.pdr_cli import _cir_activity_chunked
 
 
 def stepping_foot(rate_hz=200.0, seconds=12.0, speed=1.2, stride_s=1.1, stand=(5.0, 7.0)):

@@ -4,10 +4,10 @@ import h5py
 import numpy as np
 import pytest
 
-from models.pdr.io import ImuSamples, read_imu, read_imu_csv, write_imu, write_imu_csv
-from models.pdr.validation import check_imu
 from pcc.errors import UserError
-from simulator.foot_imu import simulate_foot_imu
+from pcc.models.pdr.io import ImuSamples, read_imu, read_imu_csv, write_imu, write_imu_csv
+from pcc.models.pdr.validation import check_imu
+from pcc.simulator.foot_imu import simulate_foot_imu
 from tests.support.walks import sim_walk
 
 

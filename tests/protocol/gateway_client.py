@@ -11,9 +11,9 @@ from dataclasses import dataclass, field
 
 import serial
 
-from firmware_protocol import messages as m
-from firmware_protocol.codec import StreamDecoder, encode
-from firmware_protocol.node import default_schedule
+from pcc.firmware_protocol.emulator.node import default_schedule
+from pcc.firmware_protocol.wire import messages as m
+from pcc.firmware_protocol.wire.codec import StreamDecoder, encode
 
 LINKS = ["0-1", "0-2", "0-3", "1-2", "1-3", "2-3", "0-4", "0-5", "1-4", "1-5", "2-4", "2-5", "3-4", "3-5"]
 

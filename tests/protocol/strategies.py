@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from hypothesis import strategies as st
 
-from firmware_protocol import messages as m
+from pcc.firmware_protocol.wire import messages as m
 
 u8 = st.integers(0, 0xFF)
 u16 = st.integers(0, 0xFFFF)

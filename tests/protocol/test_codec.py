@@ -10,10 +10,10 @@ import pytest
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
-from firmware_protocol import codec
-from firmware_protocol import messages as m
-from firmware_protocol.bandwidth import markdown_table
-from firmware_protocol.codec import MAX_FRAME, StreamDecoder, encode
+from pcc.firmware_protocol.wire import codec
+from pcc.firmware_protocol.wire import messages as m
+from pcc.firmware_protocol.wire.bandwidth import markdown_table
+from pcc.firmware_protocol.wire.codec import MAX_FRAME, StreamDecoder, encode
 
 from .strategies import messages
 

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from firmware_protocol import dw1000 as d
+from pcc.firmware_protocol.wire import dw1000 as d
 from tests.support.real_dw1000 import LOS, NLOS
 from tests.support.real_dw1000 import load_capture as _load
 

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from firmware_protocol import messages as m
+from pcc.firmware_protocol.wire import messages as m
 
 from .gateway_client import TestGateway
 

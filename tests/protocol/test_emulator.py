@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 import serial
 
-from firmware_protocol import messages as m
-from firmware_protocol.emulator import EmulatedMesh
-from firmware_protocol.node import default_schedule
-from simulator import MeshSimulator, load_person, load_scenario
+from pcc.firmware_protocol.emulator.mesh import EmulatedMesh
+from pcc.firmware_protocol.emulator.node import default_schedule
+from pcc.firmware_protocol.wire import messages as m
+from pcc.simulator import MeshSimulator, load_person, load_scenario
 
 from .gateway_client import LINKS, TestGateway
 
@@ -87,7 +87,7 @@ def test_commands_are_validated_and_answered_like_firmware(mesh):
         assert isinstance(ask(0, m.Stop(11)), m.Ack)
         assert isinstance(ask(0, m.Config(12)), m.Ack)
         # an unknown command type is NACKed with its seq
-        from firmware_protocol.codec import frame
+        from pcc.firmware_protocol.wire.codec import frame
         gw.ports[0].ser.write(frame(0x33, (4242).to_bytes(2, "little") + b"xyz"))
         gw.pump(0.2)
         nacks = [x for x in gw.messages(0, m.Nack) if x.seq == 4242]

@@ -6,14 +6,19 @@ import struct
 
 import pytest
 
-from firmware_protocol import codec
-from firmware_protocol import messages as m
-from firmware_protocol.codec import StreamDecoder, encode
-from firmware_protocol.faults import Faults, parse_fault_specs
-from firmware_protocol.node import HEARTBEAT_S, OUTPUT_LIMIT_FRAMES, EmulatedNode, default_schedule
-from firmware_protocol.world import World
 from pcc.errors import UserError
-from simulator import MeshSimulator, load_person, load_scenario
+from pcc.firmware_protocol.emulator.faults import Faults, parse_fault_specs
+from pcc.firmware_protocol.emulator.node import (
+    HEARTBEAT_S,
+    OUTPUT_LIMIT_FRAMES,
+    EmulatedNode,
+    default_schedule,
+)
+from pcc.firmware_protocol.emulator.world import World
+from pcc.firmware_protocol.wire import codec
+from pcc.firmware_protocol.wire import messages as m
+from pcc.firmware_protocol.wire.codec import StreamDecoder, encode
+from pcc.simulator import MeshSimulator, load_person, load_scenario
 
 from .gateway_client import LINKS
 

@@ -10,12 +10,12 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 
-from firmware_protocol import layout as lay
-from firmware_protocol import messages as m
-from firmware_protocol import registry
-from firmware_protocol.codec import StreamDecoder, encode
-from firmware_protocol.node import EmulatedNode
-from gateway.acquisition.node_session import NodeSession
+from pcc.firmware_protocol.emulator.node import EmulatedNode
+from pcc.firmware_protocol.wire import layout as lay
+from pcc.firmware_protocol.wire import messages as m
+from pcc.firmware_protocol.wire import registry
+from pcc.firmware_protocol.wire.codec import StreamDecoder, encode
+from pcc.gateway.acquisition.node_session import NodeSession
 
 from .strategies import BY_CLASS as STRATEGIES
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from simulator import Impairments, MeshSimulator, load_person, load_scenario
+from pcc.simulator import Impairments, MeshSimulator, load_person, load_scenario
 
 
 def variant(name: str = "office", *, walls: dict | None = None, order: int | None = None, scatterers: bool = True,

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from simulator.calibration import REAL_DIR, comparison_table, load_real, los_stats, shape_rms, simulated
+from pcc.simulator.calibration import REAL_DIR, comparison_table, load_real, los_stats, shape_rms, simulated
 from tests.support.require import require_mark
 
 pytestmark = require_mark("real-dw1000", (REAL_DIR / "4.55m_los_c3.csv").exists(),

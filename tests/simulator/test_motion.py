@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from simulator import MeshSimulator, load_person
-from simulator.config import Zone
-from simulator.motion import PdrModel, Walker, swing_profile
+from pcc.simulator import MeshSimulator, load_person
+from pcc.simulator.config import Zone
+from pcc.simulator.motion import PdrModel, Walker, swing_profile
 
 
 @pytest.fixture(scope="module")

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from simulator.stats import passive_signal
+from pcc.simulator.stats import passive_signal
 
 
 @pytest.mark.parametrize("person", ["P0", "P1", "P2"])

@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from simulator import Impairments, MeshSimulator, Walk, load_person
-from simulator.config import parse_link
-from simulator.constants import SPEED_OF_LIGHT_MPS, TAP_PERIOD_NS
-from simulator.geometry import PLANE_AXIS, plane_values, static_paths
+from pcc.simulator import Impairments, MeshSimulator, Walk, load_person
+from pcc.simulator.config import parse_link
+from pcc.simulator.constants import SPEED_OF_LIGHT_MPS, TAP_PERIOD_NS
+from pcc.simulator.geometry import PLANE_AXIS, plane_values, static_paths
 from tests.simulator.conftest import ideal_sim, matched_position, variant
 
 C_M_PER_NS = SPEED_OF_LIGHT_MPS * 1e-9

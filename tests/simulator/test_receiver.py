@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from simulator import Impairments, MeshSimulator, Walk
-from simulator.calibration import REAL_DIR, blocked_scenario, load_real, noise_stats, simulated_noise
-from simulator.config import Node
+from pcc.simulator import Impairments, MeshSimulator, Walk
+from pcc.simulator.calibration import REAL_DIR, blocked_scenario, load_real, noise_stats, simulated_noise
+from pcc.simulator.config import Node
 from tests.support.require import require_mark
 
 STEADY = Impairments(gain_offsets=False, gain_drift=False, lost_reports=False)

@@ -10,7 +10,7 @@ import pytest
 
 from pcc.cli import main
 from pcc.dataset import read_recording
-from simulator import MeshSimulator, Walk, load_person, load_scenario, simulate_recording
+from pcc.simulator import MeshSimulator, Walk, load_person, load_scenario, simulate_recording
 from tests.support.require import require
 
 LINKS = ["0-1", "0-2", "0-3", "1-2", "1-3", "2-3", "0-4", "0-5", "1-4", "1-5", "2-4", "2-5", "3-4", "3-5"]

@@ -7,11 +7,11 @@ import csv
 import numpy as np
 import pytest
 
-from firmware_protocol.world import World
 from pcc.cli import main
 from pcc.dataset import read_recording
-from simulator import Impairments, MeshSimulator, simulate_recording
-from simulator.motion import Presence
+from pcc.firmware_protocol.emulator.world import World
+from pcc.simulator import Impairments, MeshSimulator, simulate_recording
+from pcc.simulator.motion import Presence
 
 
 def test_other_walkers_change_the_windows_but_never_the_position(office):

@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 
 from pcc.cli import main
-from simulator import MeshSimulator
-from simulator.config import DoorChange
-from simulator.geometry import static_paths
-from simulator.session import door_angle_deg, environment, session_changes
+from pcc.simulator import MeshSimulator
+from pcc.simulator.config import DoorChange
+from pcc.simulator.geometry import static_paths
+from pcc.simulator.session import door_angle_deg, environment, session_changes
 
 
 def _simulate(tmp_path, capsys, name, *argv):
@@ -89,7 +89,7 @@ def test_a_scenario_file_can_sweep_one_change(tmp_path, capsys):
 
 
 def load_scenario_text() -> str:
-    from simulator.config import SCENARIO_DIR
+    from pcc.simulator.config import SCENARIO_DIR
 
     return (SCENARIO_DIR / "office.toml").read_text()
 
@@ -120,7 +120,7 @@ def test_a_moving_door_swings_open_and_shut_the_same_however_the_time_is_cut():
 
 
 def test_an_open_door_adds_a_path_a_closed_one_does_not(office):
-    from simulator import Impairments
+    from pcc.simulator import Impairments
 
     def window(state):
         scen = office.model_copy(update={"changes": [DoorChange(kind="door", state=state, angle_deg=90.0)]})

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from gateway.service.gateway import find_default_model
+from pcc.gateway.service.gateway import find_default_model
 
 
 def network_model_dir(path: Path, arch: str, n_links: int = 14, *, like: Path | None = None) -> Path:
@@ -14,9 +14,9 @@ def network_model_dir(path: Path, arch: str, n_links: int = 14, *, like: Path | 
     for a trained network (what int8 calibration needs), else the test fixture's constants."""
     import torch
 
-    from models.export import export_onnx
-    from models.model_dir import load_model_dir, save_model_info
-    from models.networks import DEFAULT_WIDTH, build_network, count_parameters
+    from pcc.models.export import export_onnx
+    from pcc.models.networks import DEFAULT_WIDTH, build_network, count_parameters
+    from pcc.runtime.model_dir import load_model_dir, save_model_info
     from tests.support.gateway import make_model_dir
 
     torch.manual_seed(0)

@@ -14,10 +14,10 @@ import onnx
 import uvicorn
 from onnx import TensorProto, helper, numpy_helper
 
-from gateway.acquisition.settings import DEFAULT_LINKS
-from gateway.contract import Epoch
-from gateway.service.inference import MeshSpec
-from models.model_dir import IoInfo, ModelInfo, PreprocessingInfo, TransformInfo, save_model_info
+from pcc.gateway.acquisition.settings import DEFAULT_LINKS
+from pcc.gateway.contract import Epoch
+from pcc.gateway.service.inference import MeshSpec
+from pcc.runtime.model_dir import IoInfo, ModelInfo, PreprocessingInfo, TransformInfo, save_model_info
 
 TAPS = 90
 FIRST_PATH_TAP = 5
@@ -122,7 +122,7 @@ class LiveServer:
                                 ws_max_queue=32, timeout_graceful_shutdown=2,
                                 ssl_certfile=settings.ssl_certfile, ssl_keyfile=settings.ssl_keyfile)
         self.server = uvicorn.Server(config)
-        from gateway.api.app import listen_socket
+        from pcc.gateway.api.app import listen_socket
 
         sock = listen_socket(settings.host, self.port, send_buffer_bytes=settings.send_buffer_bytes)
         self.thread = threading.Thread(target=self.server.run, kwargs={"sockets": [sock]}, daemon=True)

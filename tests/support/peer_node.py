@@ -13,8 +13,8 @@ import time
 
 import numpy as np
 
-from firmware_protocol.codec import MSG_TYPE, StreamDecoder, encode
-from firmware_protocol.messages import (
+from pcc.firmware_protocol.wire.codec import MSG_TYPE, StreamDecoder, encode
+from pcc.firmware_protocol.wire.messages import (
     Ack,
     CirReport,
     Config,

@@ -5,14 +5,14 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from models.quantize import quantize_model_dir
+from pcc.models.quantize import quantize_model_dir
 
 CALIBRATION_FRAMES = 200
 
 
 def simulated_recording(path: Path, *, person: str = "P0", minutes: float = 0.25, seed: int = 3) -> Path:
     from pcc.dataset import write_recording
-    from simulator import load_person, load_scenario, simulate_recording
+    from pcc.simulator import load_person, load_scenario, simulate_recording
 
     write_recording(path, simulate_recording(load_scenario("office"), load_person(person), minutes=minutes, seed=seed,
                                              pdr=False))

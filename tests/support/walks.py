@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from simulator import MeshSimulator, load_person, load_scenario
+from pcc.simulator import MeshSimulator, load_person, load_scenario
 
 
 @dataclass

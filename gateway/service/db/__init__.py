@@ -5,7 +5,7 @@ find again after a restart lives here: the calibrations, the model registry, the
 the node and link events.
 """
 
-from gateway.service.db.models import (
+from pcc.gateway.service.db.models import (
     Base,
     Calibration,
     LinkEvent,
@@ -15,7 +15,7 @@ from gateway.service.db.models import (
     ZoneEventRow,
     ZoneRow,
 )
-from gateway.service.db.store import Store, migrate, sqlite_url_for
+from pcc.gateway.service.db.store import Store, migrate, sqlite_url_for
 
 __all__ = [
     "Base",

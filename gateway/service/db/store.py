@@ -18,7 +18,8 @@ from sqlalchemy.engine import Engine, make_url
 from sqlalchemy.exc import ArgumentError, OperationalError
 from sqlalchemy.orm import Session, sessionmaker
 
-from gateway.service.db.models import (
+from pcc.errors import UserError
+from pcc.gateway.service.db.models import (
     Calibration,
     LinkEvent,
     ModelRecord,
@@ -27,7 +28,6 @@ from gateway.service.db.models import (
     ZoneEventRow,
     ZoneRow,
 )
-from pcc.errors import UserError
 
 REPO_ROOT = Path(__file__).resolve().parents[3]
 

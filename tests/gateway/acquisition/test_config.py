@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from gateway.acquisition.settings import DEFAULT_LINKS, MeshConfig, load_mesh_config
 from pcc.errors import UserError
+from pcc.gateway.acquisition.settings import DEFAULT_LINKS, MeshConfig, load_mesh_config
 
 
 def test_defaults_are_the_papers_mesh():
@@ -107,8 +107,7 @@ def test_ring_must_outlast_the_deadline():
 def test_shipped_default_file_is_the_defaults():
     from pathlib import Path
 
-    import gateway
-
+    from pcc import gateway
     path = Path(gateway.__file__).parent / "acquisition" / "mesh.default.toml"
     assert load_mesh_config(path) == MeshConfig()
 

@@ -6,9 +6,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from firmware_protocol import messages as m
-from gateway.acquisition.runner import Acquisition
-from gateway.acquisition.settings import load_mesh_config
+from pcc.firmware_protocol.wire import messages as m
+from pcc.gateway.acquisition.runner import Acquisition
+from pcc.gateway.acquisition.settings import load_mesh_config
 
 
 def _report(seq: int, tx: int, rx: int, flags: int) -> m.CirReport:

@@ -8,10 +8,10 @@ import time
 
 import numpy as np
 
-from firmware_protocol import messages as m
-from firmware_protocol.codec import encode
-from gateway.acquisition.node_session import NodeState
-from gateway.acquisition.serial_link import FrameLog
+from pcc.firmware_protocol.wire import messages as m
+from pcc.firmware_protocol.wire.codec import encode
+from pcc.gateway.acquisition.node_session import NodeState
+from pcc.gateway.acquisition.serial_link import FrameLog
 
 from .test_sessions import one_node_config, peers, run_session  # noqa: F401 - peers is a fixture
 
@@ -56,7 +56,7 @@ def test_a_lost_node_logs_its_dump_with_the_handshake(peers, caplog):  # noqa: F
             marks["mute"] = time.monotonic()
         return s.state is NodeState.LOST
 
-    with caplog.at_level(logging.INFO, logger="gateway.acquisition.node_session"):
+    with caplog.at_level(logging.INFO, logger="pcc.gateway.acquisition.node_session"):
         s = asyncio.run(run_session(one_node_config(peer.url), until, timeout_s=4.0))
     assert s.state is NodeState.LOST
     dumps = [r.getMessage() for r in caplog.records if "frames received" in r.getMessage()]

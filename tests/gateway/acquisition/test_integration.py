@@ -13,13 +13,13 @@ import time
 import numpy as np
 import pytest
 
-from gateway.acquisition.node_session import NodeState
-from gateway.acquisition.recorder import EpochRecorder, replay_epochs
-from gateway.acquisition.runner import Acquisition
-from gateway.acquisition.settings import load_mesh_config
-from gateway.contract import MeshEvent
-from models.preprocessing import CirPreprocessor
-from simulator import load_scenario
+from pcc.gateway.acquisition.node_session import NodeState
+from pcc.gateway.acquisition.recorder import EpochRecorder, replay_epochs
+from pcc.gateway.acquisition.runner import Acquisition
+from pcc.gateway.acquisition.settings import load_mesh_config
+from pcc.gateway.contract import MeshEvent
+from pcc.runtime.preprocessing import CirPreprocessor
+from pcc.simulator import load_scenario
 from tests.support.emulate_proc import emulate
 
 pytestmark = [pytest.mark.timeout(120), pytest.mark.realtime]  # realtime: `make test` runs it alone

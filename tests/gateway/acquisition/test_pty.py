@@ -6,9 +6,9 @@ import asyncio
 
 import pytest
 
-from firmware_protocol.emulator import EmulatedMesh
-from gateway.acquisition.runner import Acquisition
-from gateway.acquisition.settings import load_mesh_config
+from pcc.firmware_protocol.emulator.mesh import EmulatedMesh
+from pcc.gateway.acquisition.runner import Acquisition
+from pcc.gateway.acquisition.settings import load_mesh_config
 
 pytestmark = pytest.mark.realtime  # wall-clock rates and deadlines: `make test` runs it alone
 

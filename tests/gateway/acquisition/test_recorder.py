@@ -11,10 +11,10 @@ from pathlib import Path
 
 import numpy as np
 
-from gateway.acquisition.recorder import EpochRecorder, replay_epochs
-from gateway.acquisition.ring_buffer import RingBuffer
-from gateway.acquisition.settings import MeshConfig
 from pcc.dataset import read_meta, read_recording
+from pcc.gateway.acquisition.recorder import EpochRecorder, replay_epochs
+from pcc.gateway.acquisition.ring_buffer import RingBuffer
+from pcc.gateway.acquisition.settings import MeshConfig
 
 REPO = Path(__file__).resolve().parents[3]
 
@@ -65,8 +65,8 @@ def test_killed_recorder_leaves_a_readable_file(tmp_path):
         import sys, time
         sys.path.insert(0, {str(REPO)!r})  # a child interpreter of its own, not pytest's
         from tests.gateway.acquisition.test_recorder import synthetic_epochs
-        from gateway.acquisition.settings import MeshConfig
-        from gateway.acquisition.recorder import EpochRecorder
+        from pcc.gateway.acquisition.settings import MeshConfig
+        from pcc.gateway.acquisition.recorder import EpochRecorder
         rec = EpochRecorder({str(path)!r}, MeshConfig(), chunk_frames=20)
         for i, e in enumerate(synthetic_epochs(1000)):
             rec.write(e)

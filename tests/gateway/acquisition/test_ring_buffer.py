@@ -7,8 +7,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from gateway.acquisition.ring_buffer import AGE_NEVER, RingBuffer, epochs_from_recording, seq_diff
-from gateway.acquisition.window import align_window, iq_to_complex
+from pcc.gateway.acquisition.ring_buffer import AGE_NEVER, RingBuffer, epochs_from_recording, seq_diff
+from pcc.gateway.acquisition.window import align_window, iq_to_complex
 
 L = 14
 
@@ -287,7 +287,7 @@ def test_add_superframe_leaves_the_same_state_as_one_add_per_link():
 def test_diagnostics_as_a_record_are_stored_as_the_same_fields_by_name():
     """The live acquisition hands a report's diagnostics over as one tuple in DIAG_FIELDS order;
     the epoch carries the same values as from a name -> value mapping."""
-    from gateway.contract import DIAG_FIELDS
+    from pcc.gateway.contract import DIAG_FIELDS
 
     values = {name: 100 + i for i, name in enumerate(DIAG_FIELDS)}
     values["window_start_tap"], values["rx_timestamp"] = -3, 2**39 + 5  # a signed field, a 40-bit one

@@ -9,10 +9,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from gateway.acquisition.node_session import Backoff
-from gateway.acquisition.settings import MeshConfig, load_mesh_config
-from gateway.acquisition.tdma import SlotTableError, SuperframeClock, compute_slot_table
 from pcc.errors import UserError
+from pcc.gateway.acquisition.node_session import Backoff
+from pcc.gateway.acquisition.settings import MeshConfig, load_mesh_config
+from pcc.gateway.acquisition.tdma import SlotTableError, SuperframeClock, compute_slot_table
 
 pytestmark = pytest.mark.realtime  # wall-clock rates and deadlines: `make test` runs it alone
 

@@ -8,11 +8,11 @@ import time
 
 import pytest
 
-from firmware_protocol.messages import Config, Role, Schedule
-from gateway.acquisition.node_session import NodeSession, NodeState
-from gateway.acquisition.runner import Acquisition
-from gateway.acquisition.settings import DEFAULT_LINKS, MeshConfig, load_mesh_config
-from gateway.acquisition.tdma import compute_slot_table
+from pcc.firmware_protocol.wire.messages import Config, Role, Schedule
+from pcc.gateway.acquisition.node_session import NodeSession, NodeState
+from pcc.gateway.acquisition.runner import Acquisition
+from pcc.gateway.acquisition.settings import DEFAULT_LINKS, MeshConfig, load_mesh_config
+from pcc.gateway.acquisition.tdma import compute_slot_table
 from tests.support.peer_node import PeerNode
 
 pytestmark = pytest.mark.realtime  # wall-clock rates and deadlines: `make test` runs it alone

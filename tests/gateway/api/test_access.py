@@ -17,8 +17,8 @@ import pytest
 from websockets.exceptions import ConnectionClosed, InvalidStatus
 from websockets.sync.client import connect
 
-from gateway.api.access import AccessPolicy, FailedAttempts, Scope, is_loopback_host, scope_of
 from pcc.errors import UserError
+from pcc.gateway.api.access import AccessPolicy, FailedAttempts, Scope, is_loopback_host, scope_of
 from tests.support.require import require
 
 READ, API = "read-token-r3ad", "api-token-ap1"

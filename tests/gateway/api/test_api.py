@@ -9,7 +9,7 @@ import httpx
 import numpy as np
 import pytest
 
-from gateway.contract import MeshEvent
+from pcc.gateway.contract import MeshEvent
 from tests.support.gateway import epoch_at, make_model_dir, wait_until
 
 # a transform with rotation, scale and offset: x = 0.5u - 0.2v + 1, y = 0.1u + 0.4v - 2
@@ -187,7 +187,7 @@ def test_restarted_gateway_has_the_same_calibration_and_model(make_server, model
 
 @pytest.mark.postgres
 def test_restarted_gateway_on_postgres(make_server, model_dir, tmp_path, postgres_url):
-    from gateway.service.db import migrate
+    from pcc.gateway.service.db import migrate
 
     migrate(postgres_url, "base", downgrade=True)  # a clean database
     try:

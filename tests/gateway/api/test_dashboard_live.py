@@ -12,7 +12,7 @@ import httpx
 import numpy as np
 import pytest
 
-from gateway.service.gateway import find_default_model
+from pcc.gateway.service.gateway import find_default_model
 from tests.readme_figures import shipped_claims
 from tests.support.accuracy import read_truth
 from tests.support.browser import browser, click_room, give_token, new_page, screenshot  # noqa: F401

@@ -11,7 +11,7 @@ import httpx
 import pytest
 from websockets.sync.client import connect
 
-from gateway.service.gateway import find_default_model
+from pcc.gateway.service.gateway import find_default_model
 from tests.support.accuracy import calibrate_and_score, offline_evaluate
 from tests.support.gateway import make_model_dir
 from tests.support.procs import start_emulator, start_gateway, wait_for_position

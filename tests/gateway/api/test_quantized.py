@@ -9,8 +9,8 @@ from itertools import islice
 import httpx
 import numpy as np
 
-from gateway.replay_cli import recording_epochs
-from gateway.service.gateway import find_default_model
+from pcc.gateway.replay_cli import recording_epochs
+from pcc.gateway.service.gateway import find_default_model
 from tests.support.gateway import wait_until
 from tests.support.quantized import quantized, simulated_recording
 from tests.support.require import require_mark

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 from websockets.sync.client import connect
 
-from gateway.service.bus import Bus
+from pcc.gateway.service.bus import Bus
 from tests.support.gateway import epoch_at, wait_until
 
 pytestmark = pytest.mark.realtime  # wall-clock rates and deadlines: `make test` runs it alone

@@ -14,7 +14,7 @@ from prometheus_client.parser import text_string_to_metric_families
 from sqlalchemy import create_engine, inspect
 from websockets.sync.client import connect
 
-from gateway.service.db import Store, migrate
+from pcc.gateway.service.db import Store, migrate
 from tests.support.gateway import epoch_at, make_model_dir, wait_until
 
 TOKEN = "z0nes"

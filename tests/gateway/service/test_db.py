@@ -5,8 +5,8 @@ from __future__ import annotations
 import pytest
 from sqlalchemy import create_engine, inspect
 
-from gateway.service.db import Store, migrate
 from pcc.errors import UserError
+from pcc.gateway.service.db import Store, migrate
 
 TABLES = {"calibrations", "models", "positions", "node_events", "link_events", "zones", "zone_events"}
 

@@ -9,8 +9,8 @@ import time
 import numpy as np
 import pytest
 
-from gateway.service.inference import InferenceWorker, ModelError, load_model
-from models.model_dir import load_model_dir, save_model_info
+from pcc.gateway.service.inference import InferenceWorker, ModelError, load_model
+from pcc.runtime.model_dir import load_model_dir, save_model_info
 from tests.support.gateway import MESH, epoch_at, make_model_dir
 
 

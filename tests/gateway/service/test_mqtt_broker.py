@@ -13,10 +13,10 @@ import time
 
 import pytest
 
-from gateway.service.bus import Bus
-from gateway.service.ha_discovery import ZoneRef
-from gateway.service.mqtt import MqttPublisher
-from gateway.service.mqtt_settings import MqttSettings
+from pcc.gateway.service.bus import Bus
+from pcc.gateway.service.ha_discovery import ZoneRef
+from pcc.gateway.service.mqtt import MqttPublisher
+from pcc.gateway.service.mqtt_settings import MqttSettings
 from tests.support.broker import Recorder, retained
 
 pytestmark = [pytest.mark.asyncio, pytest.mark.realtime]  # realtime: `make test` runs it alone

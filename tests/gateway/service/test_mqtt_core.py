@@ -6,11 +6,11 @@ import json
 
 import pytest
 
-from gateway.service.ha_discovery import ZoneRef, discovery_payload, discovery_topic
-from gateway.service.mqtt import Outbox, Throttle
-from gateway.service.mqtt_settings import MqttSettings, load_mqtt_settings
-from gateway.service.mqtt_topics import Topics
 from pcc.errors import UserError
+from pcc.gateway.service.ha_discovery import ZoneRef, discovery_payload, discovery_topic
+from pcc.gateway.service.mqtt import Outbox, Throttle
+from pcc.gateway.service.mqtt_settings import MqttSettings, load_mqtt_settings
+from pcc.gateway.service.mqtt_topics import Topics
 
 TOPICS = Topics("pcc", "gw")
 

@@ -1,7 +1,7 @@
 """The gateway and the trainer produce the same network input from the same frames.
 
-Both call `models.preprocessing.CirPreprocessor`; this checks the whole path on each side: the
-trainer's `models.data.prepare` (streamed magnitudes, stored as float16) and the gateway's
+Both call `pcc.runtime.preprocessing.CirPreprocessor`; this checks the whole path on each side: the
+trainer's `pcc.models.data.prepare` (streamed magnitudes, stored as float16) and the gateway's
 ring buffer -> epoch -> `LoadedModel.tensor` (what inference feeds onnxruntime).
 """
 
@@ -10,17 +10,17 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from gateway.replay_cli import recording_epochs
-from gateway.service.inference import MeshSpec, load_model
-from models.data import background_from_recording, prepare
-from models.preprocessing import COMPLEX_RESIDUAL, PREPROCESSING_KINDS
 from pcc.dataset import write_recording
+from pcc.gateway.replay_cli import recording_epochs
+from pcc.gateway.service.inference import MeshSpec, load_model
+from pcc.models.data import background_from_recording, prepare
+from pcc.runtime.preprocessing import COMPLEX_RESIDUAL, PREPROCESSING_KINDS
 from tests.support.gateway import make_model_dir
 
 
 @pytest.fixture(scope="module")
 def recording(tmp_path_factory):
-    from simulator import load_person, load_scenario, simulate_recording
+    from pcc.simulator import load_person, load_scenario, simulate_recording
 
     rec = simulate_recording(load_scenario("office"), load_person("P2"), minutes=0.1, seed=4, pdr=False)
     path = tmp_path_factory.mktemp("parity") / "p2.h5"
@@ -38,7 +38,7 @@ def test_gateway_and_trainer_tensors_agree(recording, tmp_path, links, kind):
     trained = prepare(path, model_links, kind=kind, background=background)  # the trainer fits it on this recording
     model_dir = make_model_dir(tmp_path / "m", links=model_links, first_path_tap=rec.meta.first_path_tap)
     # give the model the trainer's constants, as `pcc train` would write them
-    from models.model_dir import load_model_dir, save_model_info
+    from pcc.runtime.model_dir import load_model_dir, save_model_info
 
     info = load_model_dir(model_dir).info
     info.preprocessing = trained.preprocessor.to_info()

@@ -6,10 +6,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from gateway.service.inference import MeshSpec
-from gateway.service.room import RoomMonitor, ignore_areas_for, ignored_taps
-from gateway.service.settings import ServeSettings
 from pcc.errors import UserError
+from pcc.gateway.service.inference import MeshSpec
+from pcc.gateway.service.room import RoomMonitor, ignore_areas_for, ignored_taps
+from pcc.gateway.service.settings import ServeSettings
 
 NODES = ({"id": 0, "role": "transceiver", "x": 0.0, "y": 0.0, "z": 1.0},
          {"id": 1, "role": "transceiver", "x": 4.0, "y": 0.0, "z": 1.0},

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from gateway.service.zones import Zone, ZoneError, ZoneTracker, check_zone, room_polygon
+from pcc.gateway.service.zones import Zone, ZoneError, ZoneTracker, check_zone, room_polygon
 
 ROOM = room_polygon(11.0, 8.0)
 SQUARE = [[2.0, 2.0], [4.0, 2.0], [4.0, 4.0], [2.0, 4.0]]
@@ -124,8 +124,8 @@ def test_on_a_noisy_estimate_of_the_true_path_the_events_follow_the_truth():
     """The simulator's walk (person P1) as truth; the estimate is the truth plus a slowly varying
     error of 0.2 m sd, like the calibrated chart's. The raw polygon test flickers on it; with the
     hysteresis the events match the truth's own events one to one, within a second."""
-    from simulator import load_person, load_scenario
-    from simulator.motion import Walker
+    from pcc.simulator import load_person, load_scenario
+    from pcc.simulator.motion import Walker
 
     scenario = load_scenario("office")
     walk = Walker(scenario.zone, load_person("P1"), rate_hz=40.0, seed=5).next(40 * 240)

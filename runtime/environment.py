@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from models.presence import SD_FLOOR, normalised_magnitudes
+from pcc.runtime.presence import SD_FLOOR, normalised_magnitudes
 
 ENVIRONMENT_WARNING_SCORE = 0.2
 
@@ -77,13 +77,13 @@ def input_stats_of_recording(path, links) -> InputStats:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """`python -m models.environment --model DIR --data FILE.h5`: add `input_stats` to a model
+    """`python -m pcc.runtime.environment --model DIR --data FILE.h5`: add `input_stats` to a model
     directory trained before they were written (the gateway then reports environment_change)."""
     import argparse
 
-    from models.model_dir import InputStatsInfo, load_model_dir, save_model_info
+    from pcc.runtime.model_dir import InputStatsInfo, load_model_dir, save_model_info
 
-    parser = argparse.ArgumentParser(prog="python -m models.environment", description=main.__doc__)
+    parser = argparse.ArgumentParser(prog="python -m pcc.runtime.environment", description=main.__doc__)
     parser.add_argument("--model", required=True)
     parser.add_argument("--data", required=True)
     args = parser.parse_args(argv)

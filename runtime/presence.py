@@ -35,8 +35,8 @@ import numpy as np
 import shapely
 from shapely.geometry import Polygon
 
-from models.preprocessing import link_unit_energy
 from pcc.constants import BANDWIDTH_HZ, SPEED_OF_LIGHT_MPS, SUPERFRAME_RATE_HZ, TAP_PERIOD_NS
+from pcc.runtime.preprocessing import link_unit_energy
 
 SD_FLOOR = 1e-4  # of a level-normalised tap: keeps a tap that never varied from dividing by zero
 #: half the width of the received pulse's main lobe (1 / bandwidth, 2 ns): a reflector's path

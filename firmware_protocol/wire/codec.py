@@ -21,10 +21,10 @@ import struct
 import zlib
 from dataclasses import dataclass, fields
 
-from firmware_protocol import messages  # noqa: F401 - importing it registers every message
-from firmware_protocol.layout import PayloadError
-from firmware_protocol.messages import MAX_SLOTS, Message, MsgType
-from firmware_protocol.registry import BY_CLASS, BY_TYPE, spec_of
+from pcc.firmware_protocol.wire import messages  # noqa: F401 - importing it registers every message
+from pcc.firmware_protocol.wire.layout import PayloadError
+from pcc.firmware_protocol.wire.messages import MAX_SLOTS, Message, MsgType
+from pcc.firmware_protocol.wire.registry import BY_CLASS, BY_TYPE, spec_of
 
 SOF = b"\xa5\x5a"
 HEADER_BYTES = 6

@@ -1,4 +1,4 @@
-"""Fuzz target for the stream decoder: `python -m firmware_protocol.fuzz -runs=1000000`.
+"""Fuzz target for the stream decoder: `python -m pcc.firmware_protocol.wire.fuzz -runs=1000000`.
 
 With atheris (coverage-guided, libFuzzer flags such as -runs, -rss_limit_mb, -max_len) when it is
 installed, else a seeded mutation fuzzer over the same target (`--runs N`). The oracle is the
@@ -16,8 +16,8 @@ import time
 
 import numpy as np
 
-from firmware_protocol import messages as m
-from firmware_protocol.codec import MAX_FRAME, StreamDecoder, encode
+from pcc.firmware_protocol.wire import messages as m
+from pcc.firmware_protocol.wire.codec import MAX_FRAME, StreamDecoder, encode
 
 SENTINEL = m.Ack(0xBEEF, 0x42)
 SENTINEL_FRAME = encode(SENTINEL)
@@ -143,8 +143,7 @@ def main(argv: list[str]) -> None:
 
     import atheris
 
-    import firmware_protocol.codec as codec_module
-
+    import pcc.firmware_protocol.wire.codec as codec_module
     with atheris.instrument_imports(include=["firmware_protocol"]):
         importlib.reload(codec_module)  # instrumented copy: its coverage guides the mutations
     global StreamDecoder

@@ -21,7 +21,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from firmware_protocol.messages import MAX_TAPS, CirFlags
+from pcc.firmware_protocol.wire.messages import MAX_TAPS, CirFlags
 
 
 class ReportSource(Protocol):

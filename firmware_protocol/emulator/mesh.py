@@ -21,11 +21,11 @@ import tty
 from pathlib import Path
 from typing import Any
 
-from firmware_protocol import messages as m
-from firmware_protocol.faults import Faults, parse_fault_specs
-from firmware_protocol.node import EmulatedNode, default_schedule
-from firmware_protocol.world import ReportSource, World
 from pcc.errors import UserError
+from pcc.firmware_protocol.emulator.faults import Faults, parse_fault_specs
+from pcc.firmware_protocol.emulator.node import EmulatedNode, default_schedule
+from pcc.firmware_protocol.emulator.world import ReportSource, World
+from pcc.firmware_protocol.wire import messages as m
 
 __all__ = ["EmulatedMesh", "EmulatedNode", "Faults", "default_schedule", "load_source"]
 
@@ -34,8 +34,8 @@ def load_source(scenario: str = "office", person: str = "P1", seed: int = 0, *, 
                 absent_fraction: float = 0.0) -> ReportSource:
     """The simulator of docs/ARCHITECTURE.md (person "none": an empty room); UserError for an
     unknown scenario or person or a bad session, number of others or absent fraction."""
-    from simulator import MeshSimulator, load_scenario
-    from simulator.cli import scene_person
+    from pcc.simulator import MeshSimulator, load_scenario
+    from pcc.simulator.cli import scene_person
 
     return MeshSimulator(load_scenario(scenario), scene_person(person), seed=seed, session=session, others=others,
                          absent_fraction=absent_fraction)

@@ -1,6 +1,6 @@
 """The bandwidth table of PROTOCOL.md, computed from the codec's own frame sizes.
 
-`python -m firmware_protocol.bandwidth` prints the Markdown table; a test checks that
+`python -m pcc.firmware_protocol.wire.bandwidth` prints the Markdown table; a test checks that
 PROTOCOL.md carries the same numbers, so the spec cannot drift from the code.
 """
 
@@ -8,9 +8,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from firmware_protocol.codec import FRAME_OVERHEAD_BYTES, PAYLOAD_BYTES, cir_report_frame_bytes
-from firmware_protocol.messages import MsgType
 from pcc.constants import LINKS, SUPERFRAME_RATE_HZ, WINDOW_TAPS
+from pcc.firmware_protocol.wire.codec import FRAME_OVERHEAD_BYTES, PAYLOAD_BYTES, cir_report_frame_bytes
+from pcc.firmware_protocol.wire.messages import MsgType
 
 STANDARD_BAUDS = (115_200, 230_400, 460_800, 921_600, 1_000_000, 1_500_000, 2_000_000, 3_000_000, 4_000_000)
 UART_BITS_PER_BYTE = 10  # 8N1: start + 8 data + stop

@@ -1,7 +1,7 @@
 """The model directory: `model.onnx` plus `model.json`, which says how to feed and read it.
 
 Torch-free (pydantic and numpy only): the gateway reads it to build its preprocessing
-(`models.preprocessing.CirPreprocessor.from_model_info`), to know the ONNX input and output names
+(`pcc.runtime.preprocessing.CirPreprocessor.from_model_info`), to know the ONNX input and output names
 and shapes, and to take the chart -> metres transform that training fitted.
 
 `model.json` is versioned (`format_version`); a reader refuses a version it does not know rather
@@ -34,7 +34,7 @@ class _Strict(BaseModel):
 
 
 class PreprocessingInfo(_Strict):
-    """Constants of `models.preprocessing.CirPreprocessor`."""
+    """Constants of `pcc.runtime.preprocessing.CirPreprocessor`."""
 
     kind: Literal["magnitude_global_max", "link_energy", "complex_residual"] = "magnitude_global_max"
     scale: float = Field(gt=0, description="largest levelled tap value of the training set (magnitude_global_max: "
@@ -66,7 +66,7 @@ class TransformInfo(_Strict):
 
 class InputStatsInfo(_Strict):
     """Mean and variance of each tap's level-normalised magnitude over the training recording
-    (`models.environment`): what the gateway compares the live room with."""
+    (`pcc.runtime.environment`): what the gateway compares the live room with."""
 
     mean: list[list[float]] = Field(description="(L, window_taps)")
     var: list[list[float]] = Field(description="(L, window_taps)")
@@ -100,7 +100,7 @@ class TrainingInfo(_Strict):
     n_samples: int
     n_parameters: int
     reference_points: int
-    augment: list[str] = Field(default_factory=list, description="models.augment kinds applied to training batches")
+    augment: list[str] = Field(default_factory=list, description="pcc.models.augment kinds applied to training batches")
     beta_tau_s: float | None = None
     max_minutes: float | None = None
     duration_s: float = 0.0
@@ -112,7 +112,7 @@ class TrainingInfo(_Strict):
 
 
 class QuantizationInfo(_Strict):
-    """How an int8 model was made from its fp32 source (`pcc quantize`, `models.quantize`).
+    """How an int8 model was made from its fp32 source (`pcc quantize`, `pcc.models.quantize`).
 
     Absent from an fp32 model's `model.json`; a reader that predates it refuses int8 directories
     (extra keys are forbidden), which is the safe failure: it would not know to look for the QDQ

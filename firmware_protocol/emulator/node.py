@@ -12,10 +12,10 @@ import itertools
 import random
 from dataclasses import dataclass, field, replace
 
-from firmware_protocol import codec, dw1000, registry
-from firmware_protocol import messages as m
-from firmware_protocol.faults import Faults
-from firmware_protocol.world import World
+from pcc.firmware_protocol.emulator.faults import Faults
+from pcc.firmware_protocol.emulator.world import World
+from pcc.firmware_protocol.wire import codec, dw1000, registry
+from pcc.firmware_protocol.wire import messages as m
 
 FW_VERSION = (1, 0, 0)
 HEARTBEAT_S = 0.5  # STATUS period: PROTOCOL.md asks for at least 1 Hz

@@ -32,8 +32,8 @@ def emulate(scenario: str, person: str, seed: int, host: str, port_base: int, tr
             faults: tuple[str, ...], use_pty: bool, seconds: float | None, session: int, others: int,
             absent_fraction: float) -> None:
     """Emulated DW1000 nodes speaking firmware_protocol/PROTOCOL.md around a simulated walk."""
-    from firmware_protocol.emulator import EmulatedMesh
-    from firmware_protocol.faults import parse_fault_specs
+    from pcc.firmware_protocol.emulator.faults import parse_fault_specs
+    from pcc.firmware_protocol.emulator.mesh import EmulatedMesh
 
     parse_fault_specs(list(faults), 255)  # fail fast, before the simulator is built
     if port_base and port_base + 5 > 65535:

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 from enum import IntEnum
 from typing import Any
 
-from firmware_protocol.layout import FieldCodec, Layout
+from pcc.firmware_protocol.wire.layout import FieldCodec, Layout
 
 TO_NODE_MAX_TYPE = 0x7F  # TYPE 0x01-0x7F: gateway -> node; 0x80-0xFF: node -> gateway
 

@@ -3,7 +3,7 @@
 One frozen dataclass per message; field names and units follow PROTOCOL.md exactly, so a firmware
 engineer reading the spec and a Python engineer reading this module see the same words. Values
 are kept as the DW1000 reports them (raw registers: FP_INDEX in 10.6 fixed point, RXPACC before
-correction); conversions live in `firmware_protocol.dw1000`, in one place.
+correction); conversions live in `pcc.firmware_protocol.wire.dw1000`, in one place.
 
 Every command from the gateway except SYNC starts with a 16-bit `seq`; the node answers it with
 ACK/NACK (or INFO for HELLO) carrying the same `seq`, which is how the gateway matches answers to
@@ -21,7 +21,7 @@ from enum import IntEnum
 
 import numpy as np
 
-from firmware_protocol.layout import (
+from pcc.firmware_protocol.wire.layout import (
     I16,
     U8,
     U16,
@@ -35,7 +35,7 @@ from firmware_protocol.layout import (
     Records,
     Reserved,
 )
-from firmware_protocol.registry import message
+from pcc.firmware_protocol.wire.registry import message
 
 PROTOCOL_MAJOR = 1
 PROTOCOL_MINOR = 1  # 1.1: CirFlags.FINAL (PROTOCOL.md 3.4)

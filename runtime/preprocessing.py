@@ -29,7 +29,7 @@ Two kinds (``model.json`` ``preprocessing.kind``):
   cannot change. It gives up the links' absolute strengths, which is the part a changed room and
   the level control alter.
 * ``complex_residual``: each report aligned (its FP_INDEX's sub-tap phase and its first path's
-  carrier phase taken out, unit energy per link, `models.background`), the room's empty-room
+  carrier phase taken out, unit energy per link, `pcc.runtime.background`), the room's empty-room
   background subtracted *in the complex domain*, and the magnitude of what is left: the
   person's own echoes and shadow. A changed day redraws the carrier phases of the static
   multipath, which a magnitude input learns as part of every position; the residual does not
@@ -49,10 +49,10 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from models.background import align_reports, check_background, residual_magnitude
+from pcc.runtime.background import align_reports, check_background, residual_magnitude
 
 if TYPE_CHECKING:  # model_dir imports nothing from here; the import is only for type checkers
-    from models.model_dir import ModelInfo, PreprocessingInfo
+    from pcc.runtime.model_dir import ModelInfo, PreprocessingInfo
 
 WINDOW_TAPS = 90
 PREPROCESSING_KIND = "magnitude_global_max"  # the default, and the kind of every older model
@@ -89,7 +89,7 @@ class CirPreprocessor:
     clip_max : ceiling of the scaled magnitudes.
     fill_profile : (L, window_taps) scaled mean magnitude of each link, used for missing links.
     background : `complex_residual` only: (L, window_taps) complex, the mean aligned report of the
-        empty room (`models.background.empty_room_background`), in the model's link order.
+        empty room (`pcc.runtime.background.empty_room_background`), in the model's link order.
     first_path_tap : `complex_residual` only: the window tap the first path is aligned onto.
     """
 
@@ -177,7 +177,7 @@ class CirPreprocessor:
         )
 
     def to_info(self) -> PreprocessingInfo:
-        from models.model_dir import PreprocessingInfo
+        from pcc.runtime.model_dir import PreprocessingInfo
 
         if self.scale is None:
             raise PreprocessingError("the preprocessor has not been fitted: call fit() on the training CIR first")
