@@ -7,7 +7,7 @@
 The idea (issue 12, "background handling"): a changed room changes the static multipath, which the
 chart learnt as part of every position; the person's own disturbance is what is left after the
 empty room is taken away. The gateway already keeps an empty-room background per installation
-(`gateway/service/room.py`), so at serving time the input would be this day's room subtracted.
+(`gateway/service/pipeline/room_monitor.py`), so at serving time the input would be this day's room subtracted.
 
 The test, kept apart from the product until it pays: for each session s (0 the training room,
 1-4 drawn days, as `pcc experiment environment`), an empty-room recording of that day gives the

@@ -34,14 +34,14 @@ from pathlib import Path
 import pytest
 
 STAGES = (  # (module, class, method, label): the hot path's stages, in the order a frame meets them
-    ("pcc.gateway.service.inference", "LoadedModel", "epoch_tensor", "preprocessing"),
-    ("pcc.gateway.service.inference", "LoadedModel", "run_tensor", "network"),
-    ("pcc.gateway.service.room", "RoomMonitor", "update", "presence (all)"),
+    ("pcc.gateway.service.pipeline.inference", "LoadedModel", "epoch_tensor", "preprocessing"),
+    ("pcc.gateway.service.pipeline.inference", "LoadedModel", "run_tensor", "network"),
+    ("pcc.gateway.service.pipeline.room_monitor", "RoomMonitor", "update", "presence (all)"),
     ("pcc.runtime.presence", "PresenceDetector", "update_magnitudes", "  presence detector"),
-    ("pcc.gateway.service.chart_background", "ChartBackground", "update", "  chart empty-room learning"),
-    ("pcc.gateway.service.positions", "PositionEstimator", "update", "position estimator"),
-    ("pcc.gateway.service.gateway", "Gateway", "_publish", "publishing"),
-    ("pcc.gateway.service.gateway", "Gateway", "on_epoch", "on_epoch (all of the service)"),
+    ("pcc.gateway.service.pipeline.chart_background", "ChartBackground", "update", "  chart empty-room learning"),
+    ("pcc.gateway.service.pipeline.positions", "PositionEstimator", "update", "position estimator"),
+    ("pcc.gateway.service.pipeline.publisher", "Publisher", "_publish", "publishing"),
+    ("pcc.gateway.service.pipeline.superframe", "SuperframePipeline", "process", "pipeline (presence to zones)"),
 )
 
 
@@ -73,6 +73,7 @@ def stage_figures(recording: Path, model: Path | None = None) -> dict:
     """Microseconds a frame per stage of `pcc replay --speed max`, and the bare call beside them."""
     import importlib
 
+    import pcc.gateway.acquisition.recording_source as recording_source
     import pcc.gateway.replay_cli as replay_cli
     from bench.test_quantized import bare_fps
     from pcc.gateway.service.gateway import find_default_model
@@ -82,7 +83,7 @@ def stage_figures(recording: Path, model: Path | None = None) -> dict:
     timers = [(getattr(importlib.import_module(module_name), cls_name), method,
                functools.partial(_timed, label=label, totals=totals))
               for module_name, cls_name, method, label in STAGES]
-    reading = replay_cli.recording_epochs
+    reading = recording_source.replay_epochs
 
     def timed_reading(path):
         frames = reading(path)
@@ -94,12 +95,12 @@ def stage_figures(recording: Path, model: Path | None = None) -> dict:
                 return
             yield epoch
 
-    replay_cli.recording_epochs = timed_reading
+    recording_source.replay_epochs = timed_reading
     try:
         with _patched(timers):
             result = asyncio.run(replay_cli.replay_recording(recording, model, None, quiet=True))
     finally:
-        replay_cli.recording_epochs = reading
+        recording_source.replay_epochs = reading
     n = result["frames"]
     us = {label: round(totals[label] / n * 1e6, 1) for label in
           ["recording -> ring buffer -> epoch"] + [s[3] for s in STAGES] if label in totals}
@@ -122,8 +123,8 @@ def ceilings(recording: Path, model: Path | None = None) -> dict:
     import pcc.gateway.replay_cli as replay_cli
     from bench.test_quantized import bare_fps
     from pcc.gateway.service.gateway import find_default_model
-    from pcc.gateway.service.inference import LoadedModel
-    from pcc.gateway.service.room import RoomMonitor
+    from pcc.gateway.service.pipeline.inference import LoadedModel
+    from pcc.gateway.service.pipeline.room_monitor import RoomMonitor
 
     model = model or find_default_model()
     targets = {"epoch_tensor": (LoadedModel, "epoch_tensor"), "epoch_chart": (LoadedModel, "epoch_chart"),
@@ -182,7 +183,7 @@ def test_where_a_frame_goes(tmp_path):
     stages = figures["stages_us"]
     # every stage was timed on every frame, and the parts of the service fit inside it
     assert figures["frames"] == 2400 and stages["network"] > 0
-    assert stages["preprocessing"] + stages["network"] + stages["presence (all)"] <= stages["on_epoch (all of the service)"]
+    assert stages["preprocessing"] + stages["network"] + stages["presence (all)"] <= stages["pipeline (presence to zones)"]
 
 
 @pytest.mark.slow

@@ -10,7 +10,7 @@ person and seed (P0, seed 0).
 
 For each of the four it prints
 * `bare_fps`: the bare onnxruntime call, one frame a call, on preprocessed frames, with the
-  session options the gateway uses (`pcc.gateway.service.inference.load_model`);
+  session options the gateway uses (`pcc.gateway.service.pipeline.inference.load_model`);
 * `replay_*`: `pcc replay --speed max` on a simulated recording of P1 (frames/s, and latency from
   each frame's hand-over to its position on the bus); `replay_over_bare` the ratio of the two
   frame rates, `replay_over_bare_cpu` the same in CPU time per frame (process CPU over all threads),
@@ -44,8 +44,9 @@ import numpy as np
 import pytest
 
 from pcc.dataset import read_meta
+from pcc.gateway.contract import MeshSpec
 from pcc.gateway.service.gateway import find_default_model
-from pcc.gateway.service.inference import MeshSpec, load_model
+from pcc.gateway.service.pipeline.inference import load_model
 from pcc.models.quantize import quantize_model_dir, recording_tensors
 from pcc.runtime.onnx_session import SessionConfig, make_session
 from tests.support.bench_models import network_model_dir
@@ -90,7 +91,7 @@ def served(model: Path, recording: Path):
 def bare_fps(model: Path, recording: Path, seconds: float = 3.0, config: SessionConfig | None = None,
              loaded_frames=None) -> dict:
     """One frame per `session.run`, cycling over real preprocessed frames; by default with the
-    session the gateway builds (`pcc.gateway.service.inference.load_model`)."""
+    session the gateway builds (`pcc.gateway.service.pipeline.inference.load_model`)."""
     loaded, x = loaded_frames or served(model, recording)
     session = loaded.session if config is None else make_session(loaded.path / loaded.info.onnx_file, config)
     io = loaded.info.io

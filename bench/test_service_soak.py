@@ -4,7 +4,7 @@ A simulated recording (`pcc simulate`, 1 minute, P1) is looped through the gatew
 serve` runs: the ring buffer's epochs go to the inference worker (the shipped model), positions to
 the bus, two WebSocket clients, one SSE client and a poller (`GET /position` and `/health` every
 second, their own process), and the position log in a SQLite file with the default retention rule
-(gateway/service/retention.py). Each epoch's time is rewritten onto a simulated clock that starts
+(gateway/service/store/retention.py). Each epoch's time is rewritten onto a simulated clock that starts
 now and advances `PCC_SOAK_FRAME_STEP_S` per superframe, so `PCC_SOAK_HOURS` of that clock pass as
 fast as the service goes (nothing is skipped: the feeder waits for the worker).
 
@@ -60,12 +60,12 @@ class _Problems(logging.Handler):
 @pytest.mark.timeout(4 * 3600)
 def test_a_simulated_day_through_the_whole_service(tmp_path):
     from pcc.cli import main
+    from pcc.gateway.acquisition.recorder import replay_epochs
     from pcc.gateway.api.app import create_app
-    from pcc.gateway.replay_cli import recording_epochs
-    from pcc.gateway.service.inference import MeshSpec
-    from pcc.gateway.service.model_manager import find_default_model
-    from pcc.gateway.service.retention import RetentionRule
+    from pcc.gateway.contract import MeshSpec
+    from pcc.gateway.service.pipeline.model_manager import find_default_model
     from pcc.gateway.service.settings import ServeSettings
+    from pcc.gateway.service.store.retention import RetentionRule
     from tests.support.gateway import LiveServer
     from tests.support.require import require
     from tests.support.soak_clients import run_clients
@@ -75,7 +75,7 @@ def test_a_simulated_day_through_the_whole_service(tmp_path):
     rec = tmp_path / "loop.h5"
     assert main(["simulate", "--out", str(rec), "--person", "P1", "--minutes", "1", "--seed", "31", "--quiet"]) == 0
     meta = read_meta(rec)
-    epochs = list(recording_epochs(rec))
+    epochs = list(replay_epochs(rec))
     mesh = MeshSpec(links=tuple(meta.links), window_taps=WINDOW_TAPS, first_path_tap=meta.first_path_tap,
                     rate_hz=meta.rate_hz, nodes=tuple(n.to_dict() for n in meta.nodes))
     db = tmp_path / "soak.db"
@@ -134,13 +134,13 @@ def test_a_simulated_day_through_the_whole_service(tmp_path):
         "db_rows_end": rows[-1]["db_rows"], "db_rows_max": max(r["db_rows"] for r in rows), "db_rows_bound": bound,
         "db_mb_end": rows[-1]["db_mb"], "db_mb_max": max(r["db_mb"] for r in rows),
         "log_rows_written": gw.position_log.rows_written, "log_rows_pruned": gw.position_log.rows_pruned,
-        "positions_published": gw.positions_published, "inference": inf,
+        "positions_published": gw.publisher.published, "inference": inf,
         "clients": got["clients"], "problems_logged": problems.records[:10],
     }
     print("\nsoak: " + json.dumps(summary))
     assert not problems.records, problems.records[:10]
     assert growth < RSS_GROWTH_LIMIT_MB, summary
-    assert gw.positions_published >= n_frames - 1 and inf["errors"] == 0 and inf["skipped"] == 0
+    assert gw.publisher.published >= n_frames - 1 and inf["errors"] == 0 and inf["skipped"] == 0
     assert health["position_log"]["errors"] == 0 and health["position_log"]["dropped"] == 0
     for c in got["clients"]:
         assert c["errors"] == 0 and c["poll_failures"] == 0 and c["out_of_order"] == 0, c

@@ -1,4 +1,4 @@
-"""`pcc serve` and `pcc demo` (CONTRACT.md, "Command line").
+"""`pcc serve` and `pcc demo` (docs/contract.md, "Command line").
 
 Start-up happens before uvicorn takes over, so a mistake (no model, a model that does not fit the
 mesh, an unreachable database, no node answering) ends the command with one clear line instead
@@ -36,6 +36,25 @@ def _simulated_mesh(settings):
     return mesh, nodes
 
 
+def with_simulated_room(settings):
+    """The settings with the simulated scenario's room where they give none: its floor
+    (`room_polygon_m`), its walking zone (`walk_zone_m`) and its door's sweep
+    (`presence_ignore_areas_m`). Resolved here, once, so that the service never asks the simulator."""
+    from pcc.simulator import load_scenario
+
+    scenario = load_scenario(settings.simulate_scenario)
+    (x0, x1), (y0, y1) = scenario.zone.x_m, scenario.zone.y_m
+    size_x, size_y = scenario.room.size_m[0], scenario.room.size_m[1]
+    room = {
+        "room_polygon_m": [[0.0, 0.0], [size_x, 0.0], [size_x, size_y], [0.0, size_y]],
+        "walk_zone_m": [[x0, y0], [x1, y0], [x1, y1], [x0, y1]],
+        "presence_ignore_areas_m": [scenario.door.swept_area()] if scenario.door is not None else [],
+    }
+    given = {"room_polygon_m": bool(settings.room_polygon_m), "walk_zone_m": bool(settings.walk_zone_m),
+             "presence_ignore_areas_m": settings.presence_ignore_areas_m is not None}  # [] means none, on purpose
+    return settings.model_copy(update={k: v for k, v in room.items() if not given[k]})
+
+
 class _QuietServer:
     """uvicorn's Server without its own signal capture: it re-raises SIGINT after serving, which
     would surface as a KeyboardInterrupt traceback from the lifespan; `run_gateway` handles the
@@ -60,8 +79,8 @@ def run_gateway(settings, config_path: Path | None = None, node_urls: str | None
     from pcc.gateway.acquisition.settings import load_mesh_config
     from pcc.gateway.api.access import access_policy
     from pcc.gateway.api.app import create_app, listen_socket
+    from pcc.gateway.contract import MeshSpec
     from pcc.gateway.service.gateway import Gateway
-    from pcc.gateway.service.inference import MeshSpec
 
     emulated = None
     overrides: dict = {"node_urls": node_urls}
@@ -69,6 +88,7 @@ def run_gateway(settings, config_path: Path | None = None, node_urls: str | None
         if node_urls:
             raise UserError("--simulate and --node-urls exclude each other: the simulated mesh has its own nodes")
         emulated, nodes = _simulated_mesh(settings)
+        settings = with_simulated_room(settings)
         # the simulated nodes' URLs win over PCC_NODE_URLS from the environment
         overrides = {"nodes": nodes, "node_urls": [n["url"] for n in nodes]}
     try:
@@ -77,10 +97,10 @@ def run_gateway(settings, config_path: Path | None = None, node_urls: str | None
         access_policy(settings)  # refuse an exposed gateway without tokens before anything starts
         sock = listen_socket(settings.host, settings.port, send_buffer_bytes=settings.send_buffer_bytes)
 
-        def source_factory(on_epoch, on_event):
+        def source_factory(sink):
             from pcc.gateway.acquisition.runner import Acquisition
 
-            return Acquisition(mesh_config, on_epoch=on_epoch, on_event=on_event)
+            return Acquisition(mesh_config, on_epoch=sink.on_epoch, on_event=sink.on_event)
 
         # The writer threads, the inference thread (a slow model) and the event loop hold the GIL
         # in turns; with Python's 5 ms default a woken thread can wait several intervals for it.
@@ -90,7 +110,7 @@ def run_gateway(settings, config_path: Path | None = None, node_urls: str | None
             gateway = Gateway(settings, mesh, source_factory=source_factory, mqtt=mqtt)
             await gateway.start()
             try:
-                app = create_app(settings, mesh, gateway=gateway)
+                app = create_app(settings, gateway=gateway)
                 app.state.gateway = gateway  # started here, so uvicorn runs no lifespan of its own
                 config = uvicorn.Config(app, log_level="warning", lifespan="off", timeout_graceful_shutdown=3,
                                         ssl_certfile=settings.ssl_certfile, ssl_keyfile=settings.ssl_keyfile)
@@ -157,7 +177,7 @@ def serve(config_path, simulate, node_urls, model_dir, db_url, host, port, data_
                                    port=port, data_dir=data_dir, simulate_person=simulate_person,
                                    simulate_seed=simulate_seed, smoothing=smoothing, public_read=public_read,
                                    ssl_certfile=ssl_certfile, ssl_keyfile=ssl_keyfile)
-    from pcc.gateway.service.mqtt_settings import load_mqtt_settings
+    from pcc.gateway.service.mqtt.settings import load_mqtt_settings
 
     mqtt = load_mqtt_settings(config_path, url=mqtt_url)
     run_gateway(settings, config_path, node_urls, mqtt=mqtt if mqtt.enabled else None)
@@ -167,7 +187,7 @@ def missing_for_demo() -> list[str]:
     """What `pcc demo` needs that this checkout does not have yet, in words."""
     missing = []
     for module, what in (
-        ("simulator", "the simulator (simulator/)"),
+        ("pcc.simulator", "the simulator (simulator/)"),
         ("pcc.firmware_protocol.emulator.mesh", "the emulated nodes (firmware_protocol/emulator/mesh.py)"),
         ("pcc.gateway.acquisition.runner", "the acquisition (gateway/acquisition/runner.py)"),
     ):

@@ -7,7 +7,10 @@ acquisition, and all a replay or a test must provide to drive the service:
 - `Epoch`: one superframe's CIRs, aligned like the dataset (`pcc.dataset`): in every link's 90-tap
   window the tap at floor(FP_INDEX / 64) sits at index `first_path_tap`, so a live epoch and a
   recorded frame are the same array and go through the same preprocessing.
-- `EpochSource`: what starts and stops the epochs and reports their health.
+- `MeshSpec`: what the mesh delivers (links, window, first-path tap, rate, nodes), to check a
+  model against before it serves.
+- `EpochSource`: what starts and stops the epochs and reports their health; it hands each epoch
+  to an `EpochSink` (the service).
 - `AcquisitionHealth` (with `NodeHealth`, `LinkHealth`, `SuperframeHealth`): the typed health
   snapshot, served inside `GET /health` and the WebSocket health message.
 - `MeshEvent`: a node or link state change, emitted by the acquisition where it happens.
@@ -21,6 +24,8 @@ from typing import Literal, Protocol
 
 import numpy as np
 from pydantic import BaseModel
+
+from pcc.constants import FIRST_PATH_TAP, SUPERFRAME_RATE_HZ, WINDOW_TAPS
 
 # Per-link diagnostics carried with every epoch (and recorded as extra datasets `diag_<name>`).
 DIAG_FIELDS: dict[str, np.dtype] = {
@@ -196,17 +201,13 @@ class AcquisitionHealth(BaseModel):
         raise KeyError(name)
 
 
-#: A link counts as missing once this many superframes have passed without its report (the ring
-#: buffer holds a link's last window for up to 3 superframes; past that the epoch is degraded).
-LINK_MISSING_AFTER_FRAMES = 3
-
-
 @dataclass(frozen=True)
 class MeshEvent:
     """A node's session changed state, or a link went missing or came back.
 
     kind "node": `subject` is the node id as text, `event` its new state (connecting, configured,
-    running, lost); kind "link": `subject` is the link ("0-4"), `event` "missing" or "present".
+    running, lost); kind "link": `subject` is the link ("0-4"), `event` "missing" (no report for
+    longer than the hold policy's `hold_frames`: its window is zeros) or "present" again.
     """
 
     kind: Literal["node", "link"]
@@ -216,16 +217,66 @@ class MeshEvent:
     detail: dict = field(default_factory=dict)
 
 
-EpochCallback = Callable[[Epoch], object]
 EventCallback = Callable[[MeshEvent], None]
+
+
+@dataclass(frozen=True)
+class MeshSpec:
+    """What the mesh delivers, to check a model against: link order, window, first-path tap, rate.
+
+    `first_path_tap` and `rate_hz` None: not known (a hand-fed gateway in a test); the checks that
+    need them are skipped and the constants of `pcc.constants` stand in where a number is needed.
+    """
+
+    links: tuple[str, ...]
+    window_taps: int = WINDOW_TAPS
+    first_path_tap: int | None = None
+    rate_hz: float | None = None
+    nodes: tuple[dict, ...] = ()  # id, role, x, y, z: for the dashboard's room plan
+
+    @property
+    def aligned_tap(self) -> int:
+        """The window tap at floor(FP_INDEX / 64)."""
+        return FIRST_PATH_TAP if self.first_path_tap is None else self.first_path_tap
+
+    @property
+    def frame_rate_hz(self) -> float:
+        return SUPERFRAME_RATE_HZ if self.rate_hz is None else self.rate_hz
+
+    @classmethod
+    def from_config(cls, config) -> MeshSpec:
+        """From a `pcc.gateway.acquisition.settings.MeshConfig`."""
+        return cls(
+            links=tuple(config.links),
+            window_taps=int(config.radio.cir_taps),
+            first_path_tap=int(config.first_path_tap),
+            rate_hz=float(config.superframe_rate_hz),
+            nodes=tuple({"id": n.id, "role": n.role, "x": n.x, "y": n.y, "z": n.z} for n in config.nodes),
+        )
+
+
+class EpochSink(Protocol):
+    """Where an epoch source delivers (the service's gateway)."""
+
+    def on_epoch(self, epoch: Epoch) -> None:
+        """Never blocks: when the pipeline is behind, the newest epoch replaces an older pending one."""
+
+    def on_epoch_waiting(self, epoch: Epoch, timeout_s: float) -> None:
+        """Blocks until the pipeline has room: for a recording at full speed, where none may be skipped."""
+
+    def on_event(self, event: MeshEvent) -> None: ...
 
 
 class EpochSource(Protocol):
     """What the service needs of an acquisition (`pcc.gateway.acquisition.runner.Acquisition`) or a
-    replay: it is built with the service's `on_epoch` (and optionally `on_event`) callbacks."""
+    recording (`pcc.gateway.acquisition.recording_source.RecordingSource`); the service builds it
+    with `source_factory(sink)`."""
 
     async def start(self) -> None: ...
 
     async def stop(self) -> None: ...
 
     def health(self) -> AcquisitionHealth: ...
+
+
+SourceFactory = Callable[[EpochSink], EpochSource]

@@ -1,17 +1,17 @@
 """`pcc replay FILE.h5`: a recording through the live pipeline, from the ring buffer to positions.
 
-The frames go through `pcc.gateway.acquisition.ring_buffer` (as `pcc record` stored them: the same missing-link
-policy), then the very `Gateway` object `pcc serve` runs: the inference worker, the position
-estimator and the bus. Each epoch is stamped as if its last report had just arrived, so
-`latency_ms_*` is what a live superframe would see from its last report to its position on the
-bus. `--speed 1` paces frames at the recording's own rate; `--speed max` hands each frame over as
-soon as the previous one is done (nothing is skipped). The last line is one JSON object.
+The composition root of a replay: the very `Gateway` `pcc serve` runs, with a `RecordingSource`
+(`pcc.gateway.acquisition.recording_source`) as its epoch source instead of the serial links, and
+one more bus subscriber that collects the positions. Each epoch is stamped as if its last report had
+just arrived, so `latency_ms_*` is what a live superframe would see from its last report to its
+position on the bus. `--speed 1` paces frames at the recording's own rate; `--speed max` hands
+each frame over as soon as the pipeline has room (nothing is skipped). The last line is one JSON
+object.
 """
 
 from __future__ import annotations
 
 import asyncio
-import dataclasses
 import json
 import math
 import sys
@@ -21,7 +21,6 @@ from pathlib import Path
 
 import click
 import numpy as np
-import orjson
 
 from pcc.constants import WINDOW_TAPS
 from pcc.errors import UserError
@@ -39,37 +38,17 @@ def _speed(value: str) -> float | None:
     return speed
 
 
-def recording_epochs(path: Path):
-    """The recording's superframes through the ring buffer, as the live acquisition built them.
-
-    A `pcc record` file carries `link_mask`; a simulated one marks the reports that never arrived
-    in `link_lost`: those are not fed to the ring buffer, so the hold policy applies as live.
-    """
-    import h5py
-
-    from pcc.dataset import read_recording
-    from pcc.gateway.acquisition.recorder import recording_diag, replay_epochs
-    from pcc.gateway.acquisition.ring_buffer import epochs_from_recording
-
-    with h5py.File(path, "r") as f:
-        has_mask, has_lost = "link_mask" in f, "link_lost" in f
-    if has_mask or not has_lost:
-        yield from replay_epochs(path)
-        return
-    rec = read_recording(path)
-    yield from epochs_from_recording(rec.cir, rec.t, link_mask=~np.asarray(rec.extras["link_lost"], dtype=bool),
-                                     diag=recording_diag(rec.extras), hold_frames=int(rec.meta.extra.get("hold_frames", 3)))
-
-
 async def replay_recording(path: Path, model_dir: Path | None, speed: float | None, *, quiet: bool = True,
                            smoothing: bool = False, limit_frames: int | None = None,
                            empty_room_s: float | None = None) -> dict:
     from pcc.dataset import read_meta, read_recording
     from pcc.gateway.acquisition.recorder import recording_diag
-    from pcc.gateway.service.db import Store
+    from pcc.gateway.acquisition.recording_source import RecordingSource
+    from pcc.gateway.contract import MeshSpec
+    from pcc.gateway.service.events import Topic
     from pcc.gateway.service.gateway import Gateway, find_default_model
-    from pcc.gateway.service.inference import MeshSpec
     from pcc.gateway.service.settings import ServeSettings
+    from pcc.gateway.service.store import Store
 
     meta = read_meta(path)
     model_dir = model_dir or find_default_model()
@@ -92,75 +71,37 @@ async def replay_recording(path: Path, model_dir: Path | None, speed: float | No
         store = await asyncio.to_thread(Store, f"sqlite:///{tmp}/replay.db")
         switch_interval_s = sys.getswitchinterval()
         sys.setswitchinterval(settings.gil_switch_interval_s)  # as `pcc serve` runs (gateway/cli.py)
-        gateway = Gateway(settings, mesh, store=store)
-        await gateway.start()
-        if empty_room_s:  # as POST /occupancy/background: the operator says the room is empty now
-            gateway.room.capture_background(empty_room_s)
-        sub = gateway.bus.subscribe(("position",), label="replay", queue_size=1_000_000)
+        sources: list[RecordingSource] = []
+
+        def recording(sink) -> RecordingSource:
+            """Built once the model serves, just before the first frame."""
+            if empty_room_s:  # as POST /occupancy/background: the operator says the room is empty now
+                gateway.room.capture_background(empty_room_s)
+            source = RecordingSource(path, sink, speed=speed, rate_hz=mesh.frame_rate_hz, limit_frames=limit_frames,
+                                     progress=not quiet)
+            sources.append(source)
+            return source
+
+        gateway = Gateway(settings, mesh, store=store, source_factory=recording)
         latencies: list[float] = []
         positions: dict[int, tuple[float | None, float | None]] = {}
         present: dict[int, bool] = {}
-        t_recv: list[float] = []
 
-        def paced(epochs):
-            """(seconds to wait, epoch) for each of the recording's epochs: its place at `--speed`
-            (0 at max speed), and the progress line."""
-            t0_wall = time.monotonic()
-            t0_rec = None
-            for n, epoch in enumerate(epochs):
-                if limit_frames is not None and n >= limit_frames:
-                    return
-                if not quiet and n and n % 400 == 0:
-                    print(f"\rreplayed {n} frames", end="", file=sys.stderr, flush=True)
-                if speed is None:
-                    yield 0.0, epoch
-                else:
-                    t0_rec = epoch.t if t0_rec is None else t0_rec
-                    yield t0_wall + (epoch.t - t0_rec) / speed - time.monotonic(), epoch
-
-        def arrived(epoch):
-            """The epoch stamped as if its last report had just arrived."""
-            now = time.monotonic()
-            return dataclasses.replace(epoch, t_last_report_monotonic=now, t_emit_monotonic=now)
-
-        def feed() -> int:
-            """A slow model (the inference thread): fed from a thread, as a serial link would."""
-            n = 0
-            for delay_s, epoch in paced(recording_epochs(path)):
-                if delay_s > 0:
-                    time.sleep(delay_s)
-                # paced replay behaves as live (newest wins); max speed waits for the worker instead
-                gateway.worker.submit(arrived(epoch), block=speed is None, timeout_s=30)
-                n += 1
-            gateway.worker.drain(30)
-            return n
-
-        async def feed_on_loop() -> int:
-            """A fast model runs inline where the epoch arrives, on the event loop, as live
-            (`InferenceWorker` inline): no thread between the ring buffer and the bus. Each frame
-            yields to the loop once, as the arrival of the next serial report would."""
-            n = 0
-            for delay_s, epoch in paced(recording_epochs(path)):
-                await asyncio.sleep(max(0.0, delay_s))
-                gateway.on_epoch(arrived(epoch))
-                n += 1
-            return n
-
-        async def consume() -> None:
+        async def consume(sub) -> None:
             while True:
-                text = await sub.get()
-                now = time.monotonic()
-                p = orjson.loads(text)  # a fifth of json.loads's cost: this loop is replay's, not the gateway's
-                latencies.append((now - p["t_report_mono"]) * 1e3)
-                positions[p["seq"]] = (p["x"], p["y"])
-                present[p["seq"]] = bool(p.get("present", True))
-                t_recv.append(now)
+                position = (await sub.get()).position
+                latencies.append((time.monotonic() - position.t_report_mono) * 1e3)
+                positions[position.seq] = (position.x, position.y)
+                present[position.seq] = position.present
 
-        consumer = asyncio.create_task(consume())
+        sub = gateway.bus.subscribe((Topic.POSITION,), label="replay", queue_size=1_000_000)
+        consumer = asyncio.create_task(consume(sub))
         t_start = time.monotonic()
         cpu_start = time.process_time()  # every thread of this process: what one core would have to do
         try:
-            fed = await (feed_on_loop() if gateway.worker.inline else asyncio.to_thread(feed))
+            await gateway.start()
+            fed = await sources[0].finished()
+            await asyncio.to_thread(gateway.worker.drain, 30)
             for _ in range(100):  # let the last positions reach the bus
                 if len(positions) + gateway.worker.stats.skipped + gateway.worker.stats.errors >= fed:
                     break
@@ -172,23 +113,21 @@ async def replay_recording(path: Path, model_dir: Path | None, speed: float | No
             await gateway.stop()
             store.close()
             sys.setswitchinterval(switch_interval_s)
-        if not quiet:
-            print(file=sys.stderr)
 
-    stats = gateway.worker.stats
+    worker, charts = gateway.worker.stats, gateway.pipeline.stats
     frames = len(positions)
     summary = {
         "frames": frames,
         "fed": fed,
-        "skipped": stats.skipped,
-        "errors": stats.errors,
+        "skipped": worker.skipped,
+        "errors": worker.errors,
         # frames nobody was in (presence said so): their chart was not computed
-        "uncharted": stats.uncharted,
+        "uncharted": charts.uncharted,
         "seconds": round(elapsed, 3),
         "fps": round(frames / elapsed, 2) if elapsed > 0 else 0.0,
         "cpu_ms_per_frame": round(cpu_s * 1e3 / frames, 4) if frames else None,
         # preprocessing + the onnxruntime call inside the pipeline, to set beside the bare call
-        "model_ms_p50": round(float(np.percentile(stats.compute_ms, 50)), 4) if stats.compute_ms else None,
+        "model_ms_p50": round(float(np.percentile(charts.compute_ms, 50)), 4) if charts.compute_ms else None,
         "latency_ms_p50": round(float(np.percentile(latencies, 50)), 3) if latencies else None,
         "latency_ms_p99": round(float(np.percentile(latencies, 99)), 3) if latencies else None,
         "speed": "max" if speed is None else speed,
@@ -204,7 +143,7 @@ async def replay_recording(path: Path, model_dir: Path | None, speed: float | No
         from pcc.runtime.presence import presence_metrics
 
         said = np.array([present[s] for s in seqs])
-        m = presence_metrics(truth_present[idx], said, rate_hz=meta.rate_hz or 40.0)
+        m = presence_metrics(truth_present[idx], said, rate_hz=mesh.frame_rate_hz)
         summary["presence_seconds_right"] = round(m["seconds_right"], 4)
         summary["presence_changes"] = {"true": m["true_changes"], "detected": m["detected_changes"],
                                        "missed": m["missed_changes"], "max_delay_s": m["max_delay_s"]}

@@ -1,4 +1,4 @@
-"""Alembic environment: the URL comes from the caller (pcc.gateway.service.db.store.migrate) or PCC_DB_URL."""
+"""Alembic environment: the URL comes from the caller (pcc.gateway.service.store.store.migrate) or PCC_DB_URL."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import os
 from alembic import context
 from sqlalchemy import engine_from_config, pool
 
-from pcc.gateway.service.db.models import Base
+from pcc.gateway.service.store.tables import Base
 
 config = context.config
 url = config.get_main_option("sqlalchemy.url") or os.environ.get("PCC_DB_URL")

@@ -1,4 +1,4 @@
-"""`pcc train` and `pcc evaluate` (CONTRACT.md). Both end with one JSON line on stdout."""
+"""`pcc train` and `pcc evaluate` (docs/contract.md). Both end with one JSON line on stdout."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""`pcc pdr`: raw foot-IMU samples -> the recording's `velocity` (CONTRACT.md).
+"""`pcc pdr`: raw foot-IMU samples -> the recording's `velocity` (docs/contract.md).
 
     pcc pdr --data FILE.h5 [--imu FILE.csv] [--time-offset-s X] [--allow-gaps]
 

@@ -16,8 +16,11 @@ SPEED_OF_LIGHT_MPS = 299_792_458.0
 TAP_PERIOD_NS = 1e9 / (2.0 * BANDWIDTH_HZ)
 #: FP_INDEX is 10.6 fixed point: accumulator taps x 64.
 FP_INDEX_SCALE = 64
-#: Samples per window the mesh reports for each link (CONTRACT.md: `cir` is (N, L, 90)).
+#: Samples per window the mesh reports for each link (docs/contract.md: `cir` is (N, L, 90)).
 WINDOW_TAPS = 90
+#: The window index of the tap at floor(FP_INDEX / 64): the taps before it show the noise floor and
+#: a first path that LDE placed late (docs/contract.md `first_path_tap`).
+FIRST_PATH_TAP = 5
 #: Superframes (one CIR of every link) per second.
 SUPERFRAME_RATE_HZ = 40.0
 #: Nodes of the paper's mesh: 0-3 transceivers, 4-5 receivers.

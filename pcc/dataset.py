@@ -1,4 +1,4 @@
-"""The recording file (CONTRACT.md, "Dataset file"): one HDF5 file per walk.
+"""The recording file (docs/contract.md, "Dataset file"): one HDF5 file per walk.
 
 Written by the simulator (`pcc simulate`) and the gateway's recorder (`pcc record`), read by
 training, evaluation and replay. The writer appends in chunks and flushes each one in HDF5's

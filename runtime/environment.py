@@ -11,7 +11,7 @@ level control and node gain offsets divide out with the normalisation.
 Measured on the simulator (docs/presence.md, `bench/test_presence.py`): the same room scores
 0.005-0.02, a changed session 0.8-1.5; past ENVIRONMENT_WARNING_SCORE the gateway asks for
 new reference points (`POST /calibrate`), or, for a `complex_residual` model that does not yet
-subtract this room's own empty room, for the empty room (`gateway/service/room.py`).
+subtract this room's own empty room, for the empty room (`gateway/service/pipeline/room_monitor.py`).
 """
 
 from __future__ import annotations

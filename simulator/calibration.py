@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+from pcc.constants import FIRST_PATH_TAP
 from pcc.simulator.config import Scenario, load_person, load_scenario
 from pcc.simulator.constants import FP_INDEX_SCALE, TAP_PERIOD_NS, WINDOW_TAPS
 
@@ -80,7 +81,7 @@ class NoiseStats:
     neighbour_corr: float
 
 
-def load_real(folder: Path = REAL_DIR, files: tuple[str, ...] = LOS_FILES, first_path_tap: int = 5) -> Windows:
+def load_real(folder: Path = REAL_DIR, files: tuple[str, ...] = LOS_FILES, first_path_tap: int = FIRST_PATH_TAP) -> Windows:
     """Real captures, cut to the dataset's window (by default the line-of-sight ones)."""
     mags, frac, noise, rxpacc, thr, floor = [], [], [], [], [], []
     for name in files:

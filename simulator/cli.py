@@ -1,4 +1,4 @@
-"""`pcc simulate`: one simulated recording (CONTRACT.md)."""
+"""`pcc simulate`: one simulated recording (docs/contract.md)."""
 
 from __future__ import annotations
 

@@ -16,6 +16,7 @@ from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
+from pcc.constants import FIRST_PATH_TAP
 from pcc.dataset import NodeInfo
 from pcc.errors import UserError
 
@@ -143,7 +144,7 @@ class Radio(_Model):
     #: probability that RXPACC differs from nominal by +-1..2 in one report
     rxpacc_spread_prob: float = 0.05
     #: first-path window index: the tap at floor(FP_INDEX/64) sits here in every window
-    first_path_tap: int = Field(default=5, ge=1, le=40)
+    first_path_tap: int = Field(default=FIRST_PATH_TAP, ge=1, le=40)
     #: mean absolute accumulator tap of the first path, and its spread between reports
     first_path_abs_tap: float = 748.0
     first_path_abs_spread_taps: float = 2.3

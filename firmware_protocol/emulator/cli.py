@@ -1,4 +1,4 @@
-"""`pcc emulate`: emulated DW1000 nodes on TCP ports (CONTRACT.md), until SIGINT or SIGTERM."""
+"""`pcc emulate`: emulated DW1000 nodes on TCP ports (docs/contract.md), until SIGINT or SIGTERM."""
 
 from __future__ import annotations
 

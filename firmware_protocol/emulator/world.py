@@ -209,7 +209,7 @@ class World:
             if len(self.truth) > 10_000:
                 del self.truth[:1000]
             if self._truth_writer is not None:
-                # nobody in the room: an empty x,y (CONTRACT.md)
+                # nobody in the room: an empty x,y (docs/contract.md)
                 xy = [f"{x:.4f}", f"{y:.4f}"] if frame.present else ["", ""]
                 self._truth_writer.writerow([f"{t:.6f}", *xy])
                 if t - self._truth_flushed >= 0.2:

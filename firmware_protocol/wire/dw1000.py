@@ -54,7 +54,7 @@ def taps_to_fp_index(taps):
 
 def fp_tap(fp_index):
     """Integer accumulator tap of the first path, floor(FP_INDEX / 64): the tap the FP_AMPLs
-    count from and the alignment tap of the dataset (CONTRACT.md `first_path_tap`)."""
+    count from and the alignment tap of the dataset (docs/contract.md `first_path_tap`)."""
     v = np.asarray(fp_index).astype(np.int64) >> FP_INDEX_FRACTION_BITS
     return int(v) if v.ndim == 0 else v
 

@@ -153,16 +153,19 @@ def replay_epochs(path: str | Path) -> Iterator[Epoch]:
     """The epochs of a recording, rebuilt through the ring buffer as the live run built them.
 
     Uses the recording's `link_mask`, `seq`, diagnostics and `hold_frames` when it has them (a
-    `pcc record` file); a simulated recording replays with every link fresh.
+    `pcc record` file); a simulated one marks the reports that never arrived in `link_lost`, which
+    are not fed to the ring buffer, so the hold policy applies as live; without either every link
+    is fresh.
     """
     rec = read_recording(path)
-    diag = recording_diag(rec.extras)
-    hold = rec.meta.extra.get("hold_frames", 3)
+    mask = rec.extras.get("link_mask")
+    if mask is None and "link_lost" in rec.extras:
+        mask = ~np.asarray(rec.extras["link_lost"], dtype=bool)
     yield from epochs_from_recording(
         rec.cir,
         rec.t,
-        link_mask=rec.extras.get("link_mask"),
+        link_mask=mask,
         seq=rec.extras.get("seq"),
-        diag=diag,
-        hold_frames=int(hold),
+        diag=recording_diag(rec.extras),
+        hold_frames=int(rec.meta.extra.get("hold_frames", 3)),
     )

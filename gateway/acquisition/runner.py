@@ -37,7 +37,6 @@ from pcc.gateway.acquisition.tdma import SuperframeClock, compute_slot_table
 from pcc.gateway.acquisition.window import align_window
 from pcc.gateway.contract import (
     DIAG_FIELDS,
-    LINK_MISSING_AFTER_FRAMES,
     AcquisitionHealth,
     Epoch,
     EventCallback,
@@ -250,9 +249,9 @@ class Acquisition:
             log.exception("mesh event callback failed")
 
     def _note_link_changes(self, epoch: Epoch) -> None:
-        """A link that has been without its report for LINK_MISSING_AFTER_FRAMES superframes is
-        missing; its first fresh report again makes it present. One event per change."""
-        missing = epoch.age_frames > LINK_MISSING_AFTER_FRAMES
+        """A link without its report for longer than the hold policy's `hold_frames` is missing (its
+        window is zeros now); its first fresh report again makes it present. One event per change."""
+        missing = epoch.age_frames > self.config.timing.hold_frames
         changed = missing != self._link_missing
         if not changed.any():
             return

@@ -29,13 +29,12 @@ from pydantic import (
 )
 from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
 
-from pcc.constants import LINKS, N_NODES, WINDOW_TAPS
+from pcc.constants import FIRST_PATH_TAP, LINKS, WINDOW_TAPS
 from pcc.errors import UserError
 from pcc.gateway.acquisition.tdma import compute_slot_table
 from pcc.gateway.settings_file import check_sections, file_layer, layered_sources, read_toml_file, table
 
 CIR_TAPS = WINDOW_TAPS
-N_NODES_DEFAULT = N_NODES
 
 DEFAULT_LINKS = LINKS
 
@@ -107,7 +106,7 @@ class RadioConfig(_Frozen):
     preamble_code: int = Field(default=9, ge=1, le=24)
     sfd: Literal["standard", "decawave"] = "standard"
     cir_taps: int = Field(default=CIR_TAPS, ge=CIR_TAPS, le=CIR_TAPS)
-    taps_before_first_path: int = Field(default=5, ge=0, lt=CIR_TAPS)
+    taps_before_first_path: int = Field(default=FIRST_PATH_TAP, ge=0, lt=CIR_TAPS)
     payload_bytes: int = Field(default=16, ge=1, le=127)
 
     @model_validator(mode="after")

@@ -1,1 +1,1 @@
-"""The HTTP API (CONTRACT.md, "HTTP"): one router per domain, request/response models in `schemas`."""
+"""The HTTP API (docs/contract.md, "HTTP"): one router per domain, request/response models in `schemas`."""

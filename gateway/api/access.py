@@ -5,7 +5,7 @@ Where a person is in their home is personal data. The rules (docs/api.md, "Acces
 * `PCC_API_TOKEN` changes things (POST, PUT, PATCH, DELETE); `PCC_READ_TOKEN` reads (positions,
   health, calibration, zones, history: every GET and the WebSocket). The API token reads too.
 * On a loopback listen address reads are open (the machine's own users) and changes need the API
-  token when one is set (CONTRACT.md). On any other address every read needs one of the tokens
+  token when one is set (docs/contract.md). On any other address every read needs one of the tokens
   unless the operator passes `--public-read`, and changes need the API token (none set: changes
   are refused over the network).
 * Excepted: `/metrics` (Prometheus scrapers; aggregate counters and latencies, no position),

@@ -9,21 +9,20 @@ from __future__ import annotations
 
 import contextlib
 import socket
-from collections.abc import Callable
 
 from fastapi import FastAPI
 from fastapi.middleware.cors import CORSMiddleware
 from fastapi.staticfiles import StaticFiles
 from prometheus_client import CollectorRegistry
 
+from pcc import __version__
 from pcc.gateway.api import calibration, dashboard, health, model, occupancy, position, ws, zones
 from pcc.gateway.api.access import AccessMiddleware, access_policy
 from pcc.gateway.api.errors import install_error_handlers
 from pcc.gateway.api.limits import BodySizeLimit
 from pcc.gateway.api.metrics import GatewayCollector
+from pcc.gateway.contract import MeshSpec
 from pcc.gateway.service.gateway import Gateway
-from pcc.gateway.service.inference import MeshSpec
-from pcc.gateway.service.mqtt_settings import MqttSettings
 from pcc.gateway.service.settings import ServeSettings
 
 API_DESCRIPTION = """Positions of a person from passive channel charting on a DW1000 UWB mesh.
@@ -34,20 +33,19 @@ API_DESCRIPTION = """Positions of a person from passive channel charting on a DW
 read needs `PCC_READ_TOKEN` or the API token (unless `--public-read`), `/metrics` excepted."""
 
 
-def create_app(settings: ServeSettings, mesh: MeshSpec, *, source_factory: Callable | None = None,
-               gateway: Gateway | None = None, on_started: Callable[[Gateway], None] | None = None,
-               mqtt: MqttSettings | None = None) -> FastAPI:
-    """Build the app; the gateway starts in the lifespan (or `gateway` is used as given, started)."""
+def create_app(settings: ServeSettings, mesh: MeshSpec | None = None, *, gateway: Gateway | None = None) -> FastAPI:
+    """Build the app around `gateway` (built and started by the caller: `pcc serve`), or around a
+    gateway for `mesh` that the lifespan builds, starts and stops (fed by hand: the tests)."""
+    if (gateway is None) == (mesh is None):
+        raise ValueError("create_app needs a started gateway or the mesh to build one for, not both")
 
     @contextlib.asynccontextmanager
     async def lifespan(app: FastAPI):
-        gw = gateway or Gateway(settings, mesh, source_factory=source_factory, mqtt=mqtt)
+        gw = gateway or Gateway(settings, mesh)
         own = gateway is None
         if own:
             await gw.start()
         app.state.gateway = gw
-        if on_started is not None:
-            on_started(gw)
         try:
             yield
         finally:
@@ -55,7 +53,7 @@ def create_app(settings: ServeSettings, mesh: MeshSpec, *, source_factory: Calla
             if own:
                 await gw.stop()
 
-    app = FastAPI(title="pcc-gateway", version="0.1.0", description=API_DESCRIPTION, lifespan=lifespan)
+    app = FastAPI(title="pcc-gateway", version=__version__, description=API_DESCRIPTION, lifespan=lifespan)
     app.state.settings = settings
     app.state.gateway = None
     registry = CollectorRegistry(auto_describe=True)

@@ -13,7 +13,7 @@ from pcc.gateway.api.schemas import (
     ChartPoint,
     ErrorOut,
 )
-from pcc.gateway.service.calibrator import CalibrationPoint
+from pcc.gateway.service.pipeline.calibrator import CalibrationPoint
 
 router = APIRouter(tags=["calibration"])
 

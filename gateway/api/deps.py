@@ -13,11 +13,10 @@ from typing import Annotated
 from fastapi import Depends, HTTPException, Request, status
 from fastapi.security import HTTPBearer
 
-from pcc.gateway.service.bus import Bus
-from pcc.gateway.service.calibrator import Calibrator
 from pcc.gateway.service.gateway import Gateway
-from pcc.gateway.service.model_manager import ModelManager
-from pcc.gateway.service.zone_service import ZoneService
+from pcc.gateway.service.pipeline.calibrator import Calibrator
+from pcc.gateway.service.pipeline.model_manager import ModelManager
+from pcc.gateway.service.zones.service import ZoneService
 
 BEARER = HTTPBearer(auto_error=False, description="PCC_API_TOKEN (changes) or PCC_READ_TOKEN (reads); see docs/api.md")
 
@@ -42,10 +41,6 @@ def get_models(gateway: GatewayDep) -> ModelManager:
     return gateway.models
 
 
-def get_bus(gateway: GatewayDep) -> Bus:
-    return gateway.bus
-
-
 def get_zones(gateway: GatewayDep) -> ZoneService:
     assert gateway.zones is not None
     return gateway.zones
@@ -53,6 +48,5 @@ def get_zones(gateway: GatewayDep) -> ZoneService:
 
 CalibratorDep = Annotated[Calibrator, Depends(get_calibrator)]
 ModelsDep = Annotated[ModelManager, Depends(get_models)]
-BusDep = Annotated[Bus, Depends(get_bus)]
 ZonesDep = Annotated[ZoneService, Depends(get_zones)]
 

@@ -8,7 +8,6 @@ from prometheus_client import CONTENT_TYPE_LATEST, generate_latest
 
 from pcc.gateway.api.deps import GatewayDep
 from pcc.gateway.api.schemas import MeshOut
-from pcc.gateway.service.floor_plan import outline_of, walk_zone_for
 from pcc.gateway.service.health import GatewayHealth
 
 router = APIRouter(tags=["health"])
@@ -29,9 +28,7 @@ async def metrics(request: Request) -> Response:
 @router.get("/mesh", response_model=MeshOut)
 async def mesh(gateway: GatewayDep) -> MeshOut:
     """The mesh layout, for the dashboard's room plan."""
-    m = gateway.mesh
+    m, plan = gateway.mesh, gateway.room_plan
     return MeshOut(links=list(m.links), nodes=[dict(n) for n in m.nodes], window_taps=m.window_taps, rate_hz=m.rate_hz,
-                   room=outline_of(gateway.zones.room if gateway.zones is not None else None),
-                   walk_zone=walk_zone_for(gateway.settings),
-                   presence_ignore_areas=[[[float(x), float(y)] for x, y in area]
-                                          for area in gateway.presence_ignore_areas])
+                   room=plan.outline(), walk_zone=plan.walk_zone_m,
+                   presence_ignore_areas=[[[float(x), float(y)] for x, y in area] for area in plan.ignore_areas_m])

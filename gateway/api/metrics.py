@@ -2,7 +2,7 @@
 
 Names follow Prometheus conventions: base units in the name (`_seconds`), counters exposed with
 `_total` (prometheus-client appends it to a CounterMetricFamily), latencies as histograms (observed
-per superframe in `pcc.gateway.service.latency`), no per-person or per-zone labels.
+per superframe in `pcc.gateway.service.pipeline.latency`), no per-person or per-zone labels.
 """
 
 from __future__ import annotations
@@ -19,7 +19,10 @@ class GatewayCollector(Collector):
         gateway = getattr(self.app.state, "gateway", None)
         if gateway is None:
             return
-        stats = gateway.worker.stats if gateway.worker else None
+        try:
+            h = gateway.health()  # the same snapshot as GET /health: the parts' own figures, read once
+        except Exception:  # a health snapshot failing must not break the scrape
+            return
 
         def counter(name, doc, value):
             c = CounterMetricFamily(name, doc)
@@ -31,51 +34,43 @@ class GatewayCollector(Collector):
             g.add_metric([], float("nan") if value is None else float(value))
             return g
 
-        yield counter("pcc_positions_published", "positions published to clients", gateway.positions_published)
-        yield gauge("pcc_position_rate_hz", "positions per second over the last 2 s", gateway.position_rate_hz())
-        if stats:
-            yield counter("pcc_epochs_submitted", "epochs handed to inference", stats.submitted)
-            yield counter("pcc_epochs_skipped", "epochs replaced while pending: inference fell behind", stats.skipped)
-            yield counter("pcc_inference_errors", "epochs whose inference raised", stats.errors)
+        yield counter("pcc_positions_published", "positions published to clients", h.positions.published)
+        yield gauge("pcc_position_rate_hz", "positions per second over the last 2 s", h.positions.rate_hz)
+        yield counter("pcc_epochs_submitted", "epochs handed to inference", h.inference.submitted)
+        yield counter("pcc_epochs_skipped", "epochs replaced while pending: inference fell behind", h.inference.skipped)
+        yield counter("pcc_inference_errors", "epochs whose inference raised", h.inference.errors)
         yield from gateway.latency.collect()
-        yield gauge("pcc_clients", "WebSocket and SSE subscribers", len(gateway.bus.subscribers))
-        yield counter("pcc_client_messages_dropped", "messages dropped for slow clients", gateway.bus.dropped_total)
-        yield counter("pcc_position_log_rows_written", "position log rows written", gateway.position_log.rows_written)
-        yield counter("pcc_position_log_errors", "failed position log writes", gateway.position_log.errors)
+        yield gauge("pcc_clients", "WebSocket and SSE subscribers", h.clients.subscribers)
+        yield counter("pcc_client_messages_dropped", "messages dropped for slow clients", h.clients.dropped_messages)
+        yield counter("pcc_position_log_rows_written", "position log rows written", h.position_log.written)
+        yield counter("pcc_position_log_errors", "failed position log writes", h.position_log.errors)
         access = getattr(self.app.state, "access", None)
         if access is not None:
             yield counter("pcc_auth_failures", "requests with a wrong token", access.attempts.total)
             yield counter("pcc_auth_rate_limited", "requests refused (429) after too many wrong tokens",
                           access.attempts.rejected_total)
-        yield counter("pcc_model_swaps", "models hot-swapped in", gateway.models.swaps)
-        yield counter("pcc_model_refusals", "models refused at load", gateway.models.refusals)
-        yield gauge("pcc_calibrated", "1 when a chart -> metres transform is in use", gateway.estimator.transform is not None)
-        zones = gateway.zones
-        if zones is not None:
-            yield gauge("pcc_zones", "zones defined", len(zones.zones()))
-            yield gauge("pcc_zones_occupied", "zones occupied now", sum(zones.occupancy().values()))
-            events = CounterMetricFamily("pcc_zone_events", "zone enter and exit events", labels=["event"])
-            for kind in ("enter", "exit"):
-                events.add_metric([kind], float(zones.events_total.get(kind, 0)))
-            yield events
-        mqtt = gateway.mqtt
-        if mqtt is not None:
-            snap = mqtt.snapshot()
-            yield gauge("pcc_mqtt_connected", "1 while connected to the MQTT broker", snap["connected"])
-            yield counter("pcc_mqtt_connects", "successful connections to the broker", snap["connects"])
-            yield counter("pcc_mqtt_connection_errors", "failed or lost broker connections", snap["connection_errors"])
-            yield counter("pcc_mqtt_messages_published", "messages handed to the broker", snap["messages_published"])
+        if gateway.models is not None:
+            yield counter("pcc_model_swaps", "models hot-swapped in", gateway.models.swaps)
+            yield counter("pcc_model_refusals", "models refused at load", gateway.models.refusals)
+        yield gauge("pcc_calibrated", "1 when a chart -> metres transform is in use", h.calibration is not None)
+        yield gauge("pcc_zones", "zones defined", h.zones.count)
+        yield gauge("pcc_zones_occupied", "zones occupied now", len(h.zones.occupied))
+        events = CounterMetricFamily("pcc_zone_events", "zone enter and exit events", labels=["event"])
+        for kind in ("enter", "exit"):
+            events.add_metric([kind], float(h.zones.events.get(kind, 0)))
+        yield events
+        if h.mqtt is not None:
+            yield gauge("pcc_mqtt_connected", "1 while connected to the MQTT broker", h.mqtt.connected)
+            yield counter("pcc_mqtt_connects", "successful connections to the broker", h.mqtt.connects)
+            yield counter("pcc_mqtt_connection_errors", "failed or lost broker connections", h.mqtt.connection_errors)
+            yield counter("pcc_mqtt_messages_published", "messages handed to the broker", h.mqtt.messages_published)
             dropped = CounterMetricFamily("pcc_mqtt_messages_dropped", "messages that never reached the broker: "
                                           "bus (publisher behind), disconnected (positions while away), buffer (full)",
                                           labels=["reason"])
-            for reason, value in snap["dropped"].items():
+            for reason, value in h.mqtt.dropped.items():
                 dropped.add_metric([reason], float(value))
             yield dropped
-        if gateway.source is not None:
-            try:
-                sf = gateway.source.health().superframe
-                yield gauge("pcc_superframe_rate_hz", "epochs released per second", sf.rate_hz)
-                yield counter("pcc_superframes_degraded", "degraded epochs", sf.degraded)
-                yield counter("pcc_reports", "CIR reports received", sf.reports)
-            except Exception:  # a health snapshot failing must not break the scrape
-                pass
+        if h.superframe is not None:
+            yield gauge("pcc_superframe_rate_hz", "epochs released per second", h.superframe.rate_hz)
+            yield counter("pcc_superframes_degraded", "degraded epochs", h.superframe.degraded)
+            yield counter("pcc_reports", "CIR reports received", h.superframe.reports)

@@ -6,7 +6,7 @@ from fastapi import APIRouter, Depends
 
 from pcc.gateway.api.deps import BEARER, ModelsDep
 from pcc.gateway.api.schemas import ErrorOut, ModelOut, ModelSwapRequest
-from pcc.gateway.service.model_manager import ModelManager
+from pcc.gateway.service.pipeline.model_manager import ModelManager
 
 router = APIRouter(tags=["model"])
 

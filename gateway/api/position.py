@@ -8,11 +8,11 @@ import time
 
 from fastapi import APIRouter, Query, Request
 from fastapi.responses import Response, StreamingResponse
-from sqlalchemy.exc import SQLAlchemyError
 
 from pcc.gateway.api.deps import GatewayDep
 from pcc.gateway.api.schemas import ErrorOut, LoggedPosition, PositionLogOut, PositionOut
-from pcc.gateway.service.errors import InvalidRequest, NotReady, StorageUnavailable
+from pcc.gateway.service.errors import InvalidRequest, NotReady
+from pcc.gateway.service.events import STREAM_TOPICS
 from pcc.gateway.service.gateway import Gateway
 
 router = APIRouter(tags=["position"])
@@ -37,9 +37,10 @@ async def get_position(request: Request, gateway: GatewayDep) -> Response:
     if _wants_sse(request):
         return StreamingResponse(_sse(gateway), media_type="text/event-stream",
                                  headers={"Cache-Control": "no-cache", "X-Accel-Buffering": "no"})
-    if gateway.latest_text is None:
+    latest = gateway.latest
+    if latest is None:
         raise NotReady("no position yet: the gateway has not produced its first superframe")
-    return Response(gateway.latest_text, media_type="application/json")
+    return Response(latest.json, media_type="application/json")
 
 
 @router.get("/positions", response_model=PositionLogOut,
@@ -55,13 +56,8 @@ async def logged_positions(
     start = end - 3600.0 if start is None else start
     if end < start:
         raise InvalidRequest(f"end ({end}) is before start ({start})")
-    log = gateway.position_log
-    if log is not None:
-        await log.flush()
-    try:
-        rows, total = await asyncio.to_thread(gateway.store.positions_downsampled, start, end, max_points)
-    except SQLAlchemyError as exc:
-        raise StorageUnavailable.because("", exc) from exc
+    assert gateway.position_log is not None
+    rows, total = await gateway.position_log.history(start, end, max_points)
     return PositionLogOut(start=start, end=end, total=total, positions=[
         LoggedPosition(t=r.t, x=r.x, y=r.y, calibrated=r.calibrated, quality=r.quality) for r in rows])
 
@@ -69,16 +65,16 @@ async def logged_positions(
 async def _sse(gateway: Gateway):
     """One `data:` event per superframe position, zone event and occupancy change; a comment every 15 s keeps
     proxies from closing it."""
-    sub = gateway.bus.subscribe(("position", "zone", "occupancy"), label="sse")
+    sub = gateway.bus.subscribe(STREAM_TOPICS, label="sse")
     try:
         yield "retry: 1000\n\n"
         while True:
             try:
                 async with asyncio.timeout(SSE_KEEPALIVE_S):
-                    text = await sub.get()
+                    event = await sub.get()
             except TimeoutError:
                 yield ": keep-alive\n\n"
                 continue
-            yield f"data: {text}\n\n"
+            yield f"data: {event.json}\n\n"
     finally:
         gateway.bus.unsubscribe(sub)

@@ -12,6 +12,7 @@ import contextlib
 from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 
 from pcc.gateway.api.access import websocket_first_message_auth
+from pcc.gateway.service.events import CLIENT_TOPICS, Topic
 
 router = APIRouter(tags=["position"])
 
@@ -25,7 +26,7 @@ async def ws(websocket: WebSocket) -> None:
     if gateway is None or not gateway.running:
         await websocket.close(code=1013, reason="the gateway is starting or stopping")
         return
-    sub = gateway.bus.subscribe(("position", "health", "zone", "occupancy"), label="ws")
+    sub = gateway.bus.subscribe(CLIENT_TOPICS, label="ws")
 
     async def reader() -> None:  # processes the client's close (and ignores anything it sends)
         with contextlib.suppress(WebSocketDisconnect, RuntimeError):
@@ -34,11 +35,11 @@ async def ws(websocket: WebSocket) -> None:
 
     async def sender() -> None:
         with contextlib.suppress(WebSocketDisconnect, RuntimeError, OSError):
-            latest_health = gateway.bus.latest.get("health")
-            if latest_health:
-                await websocket.send_text(latest_health)
+            latest_health = gateway.bus.latest.get(Topic.HEALTH)
+            if latest_health is not None:
+                await websocket.send_text(latest_health.json)
             while True:
-                await websocket.send_text(await sub.get())
+                await websocket.send_text((await sub.get()).json)
 
     # two tasks per connection (not per message): whichever ends first (the client closed, or a
     # send failed) ends the other

@@ -2,7 +2,7 @@
 
 Mutations need the API token; a refused zone (422: self-intersecting, degenerate, outside the room,
 NaN, a duplicate name) is refused before anything is stored. The checks and the hysteresis are in
-`pcc.gateway.service.zones`, the zone set of the running gateway in `pcc.gateway.service.zone_service`;
+`pcc.gateway.service.zones.geometry`, the zone set of the running gateway in `pcc.gateway.service.zones.service`;
 their refusals become status codes in `pcc.gateway.api.errors`.
 """
 
@@ -12,8 +12,8 @@ from fastapi import APIRouter, Depends, Query, Response, status
 
 from pcc.gateway.api.deps import BEARER, GatewayDep, ZonesDep
 from pcc.gateway.api.schemas import ErrorOut, OccupancyOut, ZoneEventOut, ZoneIn, ZoneOut
-from pcc.gateway.service.zone_service import ZoneInput, ZoneService
-from pcc.gateway.service.zones import Zone
+from pcc.gateway.service.zones.geometry import Zone
+from pcc.gateway.service.zones.service import ZoneInput, ZoneService
 
 router = APIRouter(tags=["zones"])
 
@@ -69,10 +69,11 @@ async def zone_events(zones: ZonesDep, zone_id: int,
 
 @router.get("/occupancy", response_model=OccupancyOut)
 async def occupancy(gateway: GatewayDep, zones: ZonesDep) -> OccupancyOut:
-    latest = gateway.latest
-    present = False
-    if latest is not None:
-        present = bool(latest.get("present", latest.get("x") is not None and latest.get("y") is not None))
-    return OccupancyOut(present=present, t=latest["t"] if latest else None,
-                        presence_score=latest.get("presence_score") if latest else None,
+    latest = gateway.latest.position if gateway.latest is not None else None
+    return OccupancyOut(present=latest is not None and latest.present, t=latest.t if latest else None,
+                        presence_score=_rounded(latest.presence_score) if latest else None,
                         zones={str(k): v for k, v in zones.occupancy().items()})
+
+
+def _rounded(score: float | None) -> float | None:
+    return None if score is None else round(score, 3)  # as in the position message

@@ -1,11 +1,12 @@
-"""Publish/subscribe for what the pipeline produces; the pipeline does not know who listens.
+"""Publish/subscribe for what the service produces; the pipeline does not know who listens.
 
-Each subscriber (a WebSocket, an SSE stream) owns one bounded asyncio queue. `publish` never
-waits: when a queue is full, its oldest message is dropped to make room and counted against that
-subscriber alone, so a client that stops reading loses old positions and nobody else notices.
-Messages are serialised to JSON text once per publish, not once per client.
+Each subscriber (a WebSocket, an SSE stream, the MQTT publisher) owns one bounded asyncio queue of
+typed events (`pcc.gateway.service.events`). `publish` never waits: when a queue is full, its
+oldest event is dropped to make room and counted against that subscriber alone, so a client that
+stops reading loses old positions and nobody else notices. An event's JSON text is made once,
+by whichever subscriber asks first (`Event.json`), not once per client.
 
-Runs on the event loop only (the inference thread hands results over with
+Runs on the event loop only (the pipeline hands its results over with
 `loop.call_soon_threadsafe`).
 """
 
@@ -13,26 +14,31 @@ from __future__ import annotations
 
 import asyncio
 import itertools
-import json
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 
-TOPICS = ("position", "health", "zone")
+from pcc.gateway.service.events import Event, Topic
 
 
 @dataclass(eq=False)
 class Subscription:
     id: int
-    topics: frozenset[str]
-    queue: asyncio.Queue[str]
+    topics: frozenset[Topic]
+    queue: asyncio.Queue[Event]
     label: str = ""
     delivered: int = 0
     dropped: int = 0
     closed: bool = field(default=False)
 
-    async def get(self) -> str:
-        msg = await self.queue.get()
+    async def get(self) -> Event:
+        event = await self.queue.get()
         self.delivered += 1
-        return msg
+        return event
+
+    def get_nowait(self) -> Event:
+        event = self.queue.get_nowait()
+        self.delivered += 1
+        return event
 
 
 class Bus:
@@ -40,11 +46,11 @@ class Bus:
         self.queue_size = int(queue_size)
         self._subs: dict[int, Subscription] = {}
         self._ids = itertools.count(1)
-        self.published = {topic: 0 for topic in TOPICS}
+        self.published = {topic: 0 for topic in Topic}
         self.dropped_total = 0
-        self.latest: dict[str, str] = {}
+        self.latest: dict[Topic, Event] = {}
 
-    def subscribe(self, topics: tuple[str, ...] | frozenset[str] = TOPICS, *, label: str = "",
+    def subscribe(self, topics: Iterable[Topic] = tuple(Topic), *, label: str = "",
                   queue_size: int | None = None) -> Subscription:
         sub = Subscription(next(self._ids), frozenset(topics), asyncio.Queue(queue_size or self.queue_size), label)
         self._subs[sub.id] = sub
@@ -58,14 +64,10 @@ class Bus:
     def subscribers(self) -> list[Subscription]:
         return list(self._subs.values())
 
-    def publish(self, topic: str, message: dict) -> str:
-        text = json.dumps(message, separators=(",", ":"), allow_nan=False)
-        self.publish_text(topic, text)
-        return text
-
-    def publish_text(self, topic: str, text: str) -> None:
-        self.latest[topic] = text
-        self.published[topic] = self.published.get(topic, 0) + 1
+    def publish(self, event: Event) -> None:
+        topic = event.topic
+        self.latest[topic] = event
+        self.published[topic] += 1
         for sub in self._subs.values():
             if topic not in sub.topics:
                 continue
@@ -77,4 +79,4 @@ class Bus:
                     pass
                 sub.dropped += 1
                 self.dropped_total += 1
-            q.put_nowait(text)
+            q.put_nowait(event)

@@ -7,8 +7,10 @@ One pydantic model for both transports, so the OpenAPI document describes what /
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any, Literal
 
+import numpy as np
 from pydantic import BaseModel, Field
 
 from pcc.gateway.contract import LinkHealth, NodeHealth, SuperframeHealth
@@ -47,6 +49,19 @@ class InferenceHealth(BaseModel):
     position_ms_p99: float | None = None
     inline: bool | None = Field(None, description="the model runs inline where epochs arrive (no inference thread)")
 
+    @classmethod
+    def of(cls, worker, charts, position_ms: Sequence[float], *, threads: int) -> InferenceHealth:
+        """From the superframe worker's `WorkerStats`, the pipeline's `ChartStats` and the
+        publisher's last report -> published window."""
+        w = worker.stats
+        return cls(submitted=w.submitted, processed=charts.processed, uncharted=charts.uncharted, skipped=w.skipped,
+                   errors=w.errors, last_error=w.last_error, nonfinite_charts=charts.nonfinite_charts,
+                   latency_ms_p50=percentile_ms(charts.latency_ms, 50), latency_ms_p99=percentile_ms(charts.latency_ms, 99),
+                   from_emit_ms_p50=percentile_ms(charts.emit_ms, 50), from_emit_ms_p99=percentile_ms(charts.emit_ms, 99),
+                   compute_ms_p50=percentile_ms(charts.compute_ms, 50), compute_ms_p99=percentile_ms(charts.compute_ms, 99),
+                   threads=threads, position_ms_p50=percentile_ms(position_ms, 50),
+                   position_ms_p99=percentile_ms(position_ms, 99), inline=worker.inline)
+
 
 class ClientsHealth(BaseModel):
     subscribers: int
@@ -58,7 +73,7 @@ class PositionLogHealth(BaseModel):
     pending: int = 0
     written: int = 0
     dropped: int = 0
-    pruned: int = 0  # deleted or thinned by the retention rule (pcc.gateway.service.retention)
+    pruned: int = 0  # deleted or thinned by the retention rule (pcc.gateway.service.store.retention)
     errors: int = 0
 
 
@@ -149,3 +164,10 @@ class HealthMessage(GatewayHealth):
     """The WebSocket health message: `GatewayHealth` tagged with its type."""
 
     type: Literal["health"] = "health"
+
+
+def percentile_ms(values: Sequence[float], q: float, digits: int = 3) -> float | None:
+    """The q-th percentile of a window of milliseconds, rounded; None for an empty window."""
+    if not values:
+        return None
+    return round(float(np.percentile(np.asarray(values), q)), digits)

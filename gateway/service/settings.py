@@ -68,7 +68,7 @@ class ServeSettings(BaseSettings):
     position_log_flush_s: float = Field(1.0, gt=0)
     position_log_retention_s: float = Field(86400.0, ge=0, description="0 keeps every position")
     position_log_full_rate_s: float = Field(3600.0, ge=0, description="the newest rows kept at full rate "
-                                            "(pcc.gateway.service.retention)")
+                                            "(pcc.gateway.service.store.retention)")
     position_log_downsample_s: float = Field(1.0, ge=0, description="older rows: one per this many seconds "
                                              "(0: all until the retention)")
     position_log_prune_every_s: float = Field(60.0, gt=0, description="data time between two prunes")

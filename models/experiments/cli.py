@@ -1,4 +1,4 @@
-"""`pcc experiment NAME --out DIR [--quick] [--device cpu|cuda]` (CONTRACT.md).
+"""`pcc experiment NAME --out DIR [--quick] [--device cpu|cuda]` (docs/contract.md).
 
 Writes the experiment's tables (Markdown and JSON) and plots (PNG) under DIR, keeps its
 recordings and models in DIR/cache/<recipe>/ so that a rerun resumes, shows its progress on

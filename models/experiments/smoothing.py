@@ -2,7 +2,7 @@
 
 The positions a model gives frame by frame (chart -> metres, exactly what `pcc evaluate` scores)
 go through the gateway's own constant-velocity Kalman filter (`ConstantVelocityKalman` in
-gateway/service/positions.py, the filter `pcc serve` runs with smoothing on), one superframe at a
+gateway/service/pipeline/positions.py, the filter `pcc serve` runs with smoothing on), one superframe at a
 time with the recording's times, at its default settings and a few others. Nothing is retrained:
 the same PCC and fp models (full mesh, window 10 s) as the other experiments.
 """
@@ -13,9 +13,9 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from pcc.gateway.service.positions import ConstantVelocityKalman
 from pcc.models.experiments import plots
 from pcc.models.experiments.runner import CachedEvaluation, Table, Workspace, score
+from pcc.runtime.kalman import ConstantVelocityKalman
 
 #: (accel_sigma_mps2, measurement_sigma_m); the first is the gateway's default
 SETTINGS: tuple[tuple[float, float], ...] = ((1.0, 0.25), (0.5, 0.25), (2.0, 0.25), (1.0, 0.1), (1.0, 0.5))

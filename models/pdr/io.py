@@ -1,7 +1,7 @@
 """Raw IMU samples in and out: the recording's `imu/` group and CSV files.
 
 The recording stores them as `imu/t` (n,) float64 seconds, `imu/acc` (n, 3) m/s^2 and `imu/gyr`
-(n, 3) deg/s, with the file attribute `imu_rate_hz` (CONTRACT.md). `write_imu` is what
+(n, 3) deg/s, with the file attribute `imu_rate_hz` (docs/contract.md). `write_imu` is what
 `pcc simulate --imu` calls once its recording is closed; `read_imu` what `pcc pdr` reads.
 A CSV states its units in the header (`t_s,acc_x_mps2,...,gyr_z_dps`) and is converted here,
 so every later stage sees seconds, m/s^2 and deg/s.

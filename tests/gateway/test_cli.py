@@ -109,7 +109,7 @@ def test_docker_files():
 
 
 def test_the_gateway_never_imports_torch():
-    code = ("import sys, pcc.gateway.api.app, pcc.gateway.cli, pcc.gateway.replay_cli, pcc.gateway.service.gateway, pcc.gateway.service.inference; "
+    code = ("import sys, pcc.gateway.api.app, pcc.gateway.cli, pcc.gateway.replay_cli, pcc.gateway.service.gateway, pcc.gateway.service.pipeline.inference; "
             "from pcc.gateway.service.gateway import find_default_model; "
             "assert 'torch' not in sys.modules, sorted(m for m in sys.modules if m.startswith('torch'))")
     r = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, timeout=120)

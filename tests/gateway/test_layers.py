@@ -45,6 +45,30 @@ def test_the_acquisition_imports_nothing_of_the_service():
     assert offenders == {}
 
 
+def _offenders(folders: list[Path], forbidden: tuple[str, ...]) -> dict[str, list[str]]:
+    offenders = {}
+    for folder in folders:
+        for path in sorted(folder.rglob("*.py")):
+            bad = sorted(m for m in imported_modules(path) if m in forbidden or m.startswith(tuple(f + "." for f in forbidden)))
+            if bad:
+                offenders[str(path.relative_to(REPO))] = bad
+    return offenders
+
+
+def test_the_service_learns_the_room_from_its_settings_not_the_simulator():
+    """`pcc serve --simulate` resolves the scenario's room into the settings (gateway/cli.py)."""
+    assert _offenders([GATEWAY / "service", GATEWAY / "api"], ("pcc.simulator", "pcc.firmware_protocol.emulator")) == {}
+
+
+def test_training_imports_nothing_of_the_gateway():
+    """What both need (preprocessing, the Kalman filter, ...) lives in pcc.runtime."""
+    assert _offenders([REPO / "models"], ("pcc.gateway",)) == {}
+
+
+def test_the_runtime_imports_neither_training_nor_the_gateway_nor_torch():
+    assert _offenders([REPO / "runtime"], ("pcc.models", "pcc.gateway", "pcc.simulator", "torch")) == {}
+
+
 def test_the_scan_sees_a_forbidden_import(tmp_path):
     probe = tmp_path / "probe.py"
     probe.write_text("def f():\n    from pcc.gateway.acquisition.ring_buffer import RingBuffer\n")
@@ -53,7 +77,7 @@ def test_the_scan_sees_a_forbidden_import(tmp_path):
 
 def test_serving_loads_neither_torch_nor_the_acquisition():
     """At run time too: the app, the service and replay's model path load without either."""
-    code = ("import sys, pcc.gateway.api.app, pcc.gateway.service.gateway, pcc.gateway.service.inference; "
+    code = ("import sys, pcc.gateway.api.app, pcc.gateway.service.gateway, pcc.gateway.service.pipeline.inference; "
             "from pcc.gateway.service.gateway import find_default_model; "
             "bad = sorted(m for m in sys.modules if m.startswith(('torch', 'pcc.gateway.acquisition'))); "
             "assert not bad, bad")

@@ -15,8 +15,8 @@ import uvicorn
 from onnx import TensorProto, helper, numpy_helper
 
 from pcc.gateway.acquisition.settings import DEFAULT_LINKS
-from pcc.gateway.contract import Epoch
-from pcc.gateway.service.inference import MeshSpec
+from pcc.gateway.contract import Epoch, MeshSpec
+from pcc.gateway.service.events import Position, PositionEvent
 from pcc.runtime.model_dir import IoInfo, ModelInfo, PreprocessingInfo, TransformInfo, save_model_info
 
 TAPS = 90
@@ -88,6 +88,15 @@ def epoch_at(seq: int, u: float, v: float, *, t: float | None = None, n_links: i
     return Epoch(seq=seq, t=time.time() if t is None else t, cir=cir, link_mask=mask, usable_mask=mask,
                  age_frames=np.zeros(n_links, np.uint16), degraded=False, diag={},
                  t_last_report_monotonic=now, t_emit_monotonic=now)
+
+
+def position_event(seq: int, t: float, *, x: float | None = 1.0, y: float | None = 2.0, zones=(),
+                   present: bool = True, quality: float = 0.9) -> PositionEvent:
+    """A position event as the pipeline publishes it (calibrated; no coordinates when `x` is None)."""
+    position = Position(seq=seq, t=t, x=x, y=None if x is None else y, u=0.1, v=0.2, calibrated=True, n_links=14,
+                        quality=quality, degraded=False, latency_ms=1.0, t_report_mono=time.monotonic(),
+                        t_emit_mono=time.monotonic(), present=present)
+    return PositionEvent(position, tuple(zones))
 
 
 @dataclass

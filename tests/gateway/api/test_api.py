@@ -21,11 +21,11 @@ def _xy(u, v):
 
 
 def _feed_and_wait(server, epochs):
-    before = server.gateway.positions_published
+    before = server.gateway.publisher.published
     for e in epochs:
         server.feed(e)
-        wait_until(lambda n=e.seq: server.gateway.latest and server.gateway.latest["seq"] == n, 2.0)
-    assert server.gateway.positions_published >= before + 1
+        wait_until(lambda n=e.seq: server.gateway.latest and server.gateway.latest.position.seq == n, 2.0)
+    assert server.gateway.publisher.published >= before + 1
 
 
 def test_position_before_and_after_first_superframe(make_server, model_dir):
@@ -99,7 +99,7 @@ def test_calibrate_from_intervals_of_the_gateways_own_chart_history(make_server,
             seq += 1
             e = epoch_at(seq, u + rng.normal(0, 0.05), v + rng.normal(0, 0.05), t=t_start + i / 40)
             server.feed(e)
-            wait_until(lambda s=seq: server.gateway.latest and server.gateway.latest["seq"] == s, 2.0)
+            wait_until(lambda s=seq: server.gateway.latest and server.gateway.latest.position.seq == s, 2.0)
         x, y = _xy(u, v)
         points.append({"x": x, "y": y, "t_start": t_start, "t_end": t_start + 19 / 40})
     r = httpx.post(server.url + "/calibrate", json={"points": points})
@@ -187,7 +187,7 @@ def test_restarted_gateway_has_the_same_calibration_and_model(make_server, model
 
 @pytest.mark.postgres
 def test_restarted_gateway_on_postgres(make_server, model_dir, tmp_path, postgres_url):
-    from pcc.gateway.service.db import migrate
+    from pcc.gateway.service.store import migrate
 
     migrate(postgres_url, "base", downgrade=True)  # a clean database
     try:
@@ -232,7 +232,7 @@ def test_position_log_batches_and_retention(make_server, model_dir):
     now = time.time()
     for i in range(1, 11):  # five positions from 1000 s ago, five from now
         server.feed(epoch_at(i, 1.0, 1.0, t=now - 1000 if i <= 5 else now + i * 0.025))
-        wait_until(lambda s=i: server.gateway.latest and server.gateway.latest["seq"] == s, 2.0)
+        wait_until(lambda s=i: server.gateway.latest and server.gateway.latest.position.seq == s, 2.0)
     store = server.gateway.store
     assert wait_until(lambda: server.gateway.position_log.rows_written == 10, 5)
     assert wait_until(lambda: store.count_positions() == 5, 5)  # pruned by retention

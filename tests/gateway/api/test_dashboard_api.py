@@ -25,7 +25,7 @@ def _calibrate(server, matrix, headers=None) -> dict:
 
 def _position_after(server, seq, u, v) -> dict:
     server.feed(epoch_at(seq, u, v))
-    assert wait_until(lambda: server.gateway.latest and server.gateway.latest["seq"] == seq, 2.0)
+    assert wait_until(lambda: server.gateway.latest and server.gateway.latest.position.seq == seq, 2.0)
     return httpx.get(server.url + "/position").json()
 
 
@@ -75,7 +75,7 @@ def test_positions_over_a_span_downsampled(make_server, tmp_path):
     t0 = time.time() - 100.0
     for i in range(400):  # 10 s at 40 Hz, 100 s ago, walking along u (one at a time: the newest epoch wins)
         server.feed(epoch_at(i + 1, 1.0 + i / 100, 2.0, t=t0 + i / 40))
-        assert wait_until(lambda n=i + 1: server.gateway.latest and server.gateway.latest["seq"] == n, 2.0, 0.001)
+        assert wait_until(lambda n=i + 1: server.gateway.latest and server.gateway.latest.position.seq == n, 2.0, 0.001)
     r = httpx.get(server.url + "/positions", params={"start": t0, "end": t0 + 10, "max_points": 100})
     assert r.status_code == 200, r.text
     out = r.json()

@@ -18,7 +18,7 @@ import httpx
 import pytest
 
 from pcc.gateway.service.gateway import find_default_model
-from pcc.gateway.service.zones import Zone, ZoneTracker
+from pcc.gateway.service.zones.geometry import Zone, ZoneTracker
 from tests.support.accuracy import read_truth, score
 from tests.support.broker import MOSQUITTO_HOW, Mosquitto, Recorder, mosquitto_binary, retained
 from tests.support.procs import start_emulator, start_gateway, wait_for_position

@@ -9,7 +9,7 @@ from itertools import islice
 import httpx
 import numpy as np
 
-from pcc.gateway.replay_cli import recording_epochs
+from pcc.gateway.acquisition.recorder import replay_epochs
 from pcc.gateway.service.gateway import find_default_model
 from tests.support.gateway import wait_until
 from tests.support.quantized import quantized, simulated_recording
@@ -22,7 +22,7 @@ pytestmark = require_mark("shipped model", SHIPPED is not None, "make model writ
 def test_hot_swap_fp32_to_int8_and_back(make_server, tmp_path):
     recording = simulated_recording(tmp_path / "p1.h5", person="P1", minutes=0.1, seed=5)
     int8 = quantized(SHIPPED, recording, tmp_path / "int8")
-    epochs = list(islice(recording_epochs(recording), 0, 200, 40))
+    epochs = list(islice(replay_epochs(recording), 0, 200, 40))
     server = make_server(SHIPPED)
     seqs = iter(range(1_000_000))
 
@@ -31,7 +31,7 @@ def test_hot_swap_fp32_to_int8_and_back(make_server, tmp_path):
         for epoch in epochs:
             seq = next(seqs)
             server.feed(dataclasses.replace(epoch, seq=seq))
-            assert wait_until(lambda s=seq: server.gateway.latest and server.gateway.latest["seq"] == s, 5.0)
+            assert wait_until(lambda s=seq: server.gateway.latest and server.gateway.latest.position.seq == s, 5.0)
             out.append(httpx.get(server.url + "/position").json()["chart"])
         return np.array(out)
 

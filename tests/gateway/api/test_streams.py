@@ -17,7 +17,8 @@ import pytest
 from websockets.sync.client import connect
 
 from pcc.gateway.service.bus import Bus
-from tests.support.gateway import epoch_at, wait_until
+from pcc.gateway.service.events import OccupancyEvent, Topic
+from tests.support.gateway import epoch_at, position_event, wait_until
 
 pytestmark = pytest.mark.realtime  # wall-clock rates and deadlines: `make test` runs it alone
 
@@ -132,24 +133,23 @@ def test_a_client_that_stops_reading_delays_nobody(make_server, model_dir):
         assert received[i] == list(range(1, n + 1)), f"reader {i} lost or reordered positions"
         assert np.percentile(latency_ms[i], 99) < 250
     assert len(stalled_sub) == 1, "the stalled client should have lost its oldest messages"
-    assert server.gateway.positions_published >= n
+    assert server.gateway.publisher.published >= n
 
 
 def test_bus_drops_oldest_for_a_full_queue_only():
     async def run():
         bus = Bus(queue_size=4)
-        slow, fast = bus.subscribe(), bus.subscribe(("position",))
+        slow, fast = bus.subscribe(), bus.subscribe((Topic.POSITION,))
         got = []
         for i in range(10):
-            bus.publish("position", {"seq": i})
-            got.append(json.loads(await fast.get())["seq"])
-        bus.publish("health", {"type": "health"})
-        assert fast.queue.empty()  # not subscribed to health
+            bus.publish(position_event(i, 100.0 + i))
+            got.append(json.loads((await fast.get()).json)["seq"])
+        bus.publish(OccupancyEvent(False, 110.0))
+        assert fast.queue.empty()  # not subscribed to occupancy
         assert slow.dropped == 7 and fast.dropped == 0
-        left = [json.loads(slow.queue.get_nowait()) for _ in range(4)]
-        assert [m.get("seq") for m in left] == [7, 8, 9, None]
+        left = [slow.queue.get_nowait() for _ in range(4)]
+        assert [getattr(e, "position", None) and e.position.seq for e in left] == [7, 8, 9, None]
         assert got == list(range(10))
-        with pytest.raises(ValueError):
-            bus.publish("position", {"x": float("nan")})
+        assert bus.latest[Topic.OCCUPANCY] is left[-1] and bus.published[Topic.POSITION] == 10
 
     asyncio.run(run())

@@ -14,7 +14,7 @@ from prometheus_client.parser import text_string_to_metric_families
 from sqlalchemy import create_engine, inspect
 from websockets.sync.client import connect
 
-from pcc.gateway.service.db import Store, migrate
+from pcc.gateway.service.store import Store, migrate
 from tests.support.gateway import epoch_at, make_model_dir, wait_until
 
 TOKEN = "z0nes"
@@ -109,7 +109,7 @@ def test_enter_exit_on_ws_sse_database_and_occupancy(server):
     path = [(5.0, 2.0)] * 8 + [(2.0, 2.0)] * 20 + [(5.0, 2.0)] * 20  # out, in for 0.5 s, out for 0.5 s
     for i, (x, y) in enumerate(path, start=1):
         server.feed(epoch_at(i, x, y, t=t0 + i * 0.025))
-        wait_until(lambda n=i: server.gateway.latest and server.gateway.latest["seq"] == n, 2.0)
+        wait_until(lambda n=i: server.gateway.latest and server.gateway.latest.position.seq == n, 2.0)
     assert wait_until(lambda: sum(m.get("type") == "zone" for m in ws_messages) >= 2, 5)
     stop.set()
     reader.join(5)

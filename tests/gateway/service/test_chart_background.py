@@ -8,7 +8,12 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from pcc.gateway.service.chart_background import BLOCK_S, LEARN_EVERY_FRAMES, MIN_LEARNT_S, ChartBackground
+from pcc.gateway.service.pipeline.chart_background import (
+    BLOCK_S,
+    LEARN_EVERY_FRAMES,
+    MIN_LEARNT_S,
+    ChartBackground,
+)
 from pcc.runtime.background import align_reports
 
 RATE_HZ = 40.0
@@ -125,7 +130,7 @@ def test_an_unusable_kept_background_is_ignored(tmp_path, damage):
 def test_the_environment_warning_asks_for_the_empty_room_until_the_chart_has_it():
     """A complex_residual chart follows a changed room once it has that room's empty room, so the
     warning (a room unlike the training one) asks for the empty room, and stops once it is known."""
-    from pcc.gateway.service.room import ENVIRONMENT_TAU_S, RoomMonitor
+    from pcc.gateway.service.pipeline.room_monitor import ENVIRONMENT_TAU_S, RoomMonitor
     from pcc.runtime.environment import InputStats
 
     room = RoomMonitor(n_links=L, n_taps=T, rate_hz=RATE_HZ, background_path=None, chart_background=tracker())

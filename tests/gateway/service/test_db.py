@@ -6,7 +6,7 @@ import pytest
 from sqlalchemy import create_engine, inspect
 
 from pcc.errors import UserError
-from pcc.gateway.service.db import Store, migrate
+from pcc.gateway.service.store import Store, migrate
 
 TABLES = {"calibrations", "models", "positions", "node_events", "link_events", "zones", "zone_events"}
 

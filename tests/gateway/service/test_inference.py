@@ -2,15 +2,21 @@
 
 from __future__ import annotations
 
-import dataclasses
 import threading
 import time
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
-from pcc.gateway.service.inference import InferenceWorker, ModelError, load_model
+from pcc.gateway.service.pipeline.inference import ModelError, load_model
+from pcc.gateway.service.pipeline.latency import LatencyHistograms
+from pcc.gateway.service.pipeline.positions import PositionEstimator
+from pcc.gateway.service.pipeline.superframe import SuperframePipeline
+from pcc.gateway.service.pipeline.worker import SuperframeWorker
+from pcc.gateway.service.zones.geometry import ZoneTracker
 from pcc.runtime.model_dir import load_model_dir, save_model_info
+from pcc.runtime.presence import PresenceState
 from tests.support.gateway import MESH, epoch_at, make_model_dir
 
 
@@ -48,15 +54,20 @@ def test_a_subset_model_picks_its_links_from_the_full_mesh(tmp_path):
     np.testing.assert_allclose(model.chart(cir, None), [5.0, 3.0], atol=1e-3)
 
 
+def _charting(model):
+    """The worker's work for these tests: one epoch -> (seq, its chart)."""
+    return lambda epoch: (epoch.seq, model.epoch_chart(epoch))
+
+
 def test_worker_keeps_the_newest_and_counts_the_skipped(tmp_path):
     model = load_model(make_model_dir(tmp_path / "m"), MESH)
     done, gate = [], threading.Event()
 
-    def slow(epoch, chart, model, t_done):
-        gate.wait(5)  # inference "falls behind" until the gate opens
-        done.append(epoch.seq)
+    def slow(result):
+        gate.wait(5)  # the pipeline "falls behind" until the gate opens
+        done.append(result[0])
 
-    worker = InferenceWorker(model, slow, max_pending=2)
+    worker = SuperframeWorker(_charting(model), slow, max_pending=2)
     worker.start()
     try:
         worker.submit(epoch_at(1, 1, 1))
@@ -69,13 +80,13 @@ def test_worker_keeps_the_newest_and_counts_the_skipped(tmp_path):
     finally:
         worker.stop()
     assert done == [1, 10, 11]
-    assert worker.stats.submitted == 11 and worker.stats.processed == 3
+    assert worker.stats.submitted == 11 and worker.stats.errors == 0
 
 
 def test_worker_survives_a_failing_epoch(tmp_path):
     model = load_model(make_model_dir(tmp_path / "m"), MESH)
     got = []
-    worker = InferenceWorker(model, lambda e, c, m, t: got.append(e.seq))
+    worker = SuperframeWorker(_charting(model), lambda r: got.append(r[0]))
     worker.start()
     try:
         bad = epoch_at(1, 1, 1)
@@ -88,21 +99,38 @@ def test_worker_survives_a_failing_epoch(tmp_path):
     assert got == [2] and worker.stats.errors == 1 and "links" in worker.stats.last_error
 
 
-def test_an_epoch_nobody_is_in_is_handed_on_without_a_chart(tmp_path):
-    """`wants_chart` (the gateway's presence detector) runs first, in the same thread; an epoch it
-    declines costs no network run and reaches `on_result` with chart None."""
+class _Room:
+    """Presence as a rule of the superframe's number (someone there on even ones): the pipeline's
+    decision, not the detector's statistics, is what this test is about."""
+
+    chart_background = None
+
+    def __init__(self):
+        self.detector = SimpleNamespace(learning=False)
+        self.asked = []
+
+    def update(self, epoch):
+        self.asked.append((epoch.seq, threading.current_thread().name))
+        present = epoch.seq % 2 == 0
+        return PresenceState(present=present, score=1.0 if present else 0.0, changed=epoch.seq > 1)
+
+    def set_model_room(self, stats):
+        pass
+
+
+def test_an_epoch_nobody_is_in_gets_no_chart(tmp_path):
+    """Presence runs first, in the worker's thread; an epoch nobody is in costs no network run and
+    comes out as an absent position, its occupancy change with it."""
     model = load_model(make_model_dir(tmp_path / "m"), MESH)
-    got, asked = [], []
     runs = []
     run_tensor = model.run_tensor
     model.run_tensor = lambda x: runs.append(1) or run_tensor(x)
-
-    def someone_there(epoch):
-        asked.append((epoch.seq, threading.current_thread().name))
-        return epoch.seq % 2 == 0
-
-    worker = InferenceWorker(model, lambda e, c, m, t: got.append((e.seq, None if c is None else c.round(2).tolist())),
-                             wants_chart=someone_there)
+    room = _Room()
+    pipeline = SuperframePipeline(room=room, estimator=PositionEstimator(), zones=ZoneTracker(),
+                                  latency=LatencyHistograms())
+    pipeline.swap(model, None)
+    got = []
+    worker = SuperframeWorker(pipeline.process, got.append)
     worker.start()
     try:
         for seq in range(1, 5):
@@ -110,31 +138,30 @@ def test_an_epoch_nobody_is_in_is_handed_on_without_a_chart(tmp_path):
         assert worker.drain(5)
     finally:
         worker.stop()
-    assert [seq for seq, _ in asked] == [1, 2, 3, 4] and {name for _, name in asked} == {"pcc-inference"}
-    assert got == [(1, None), (2, [2.5, 7.0]), (3, None), (4, [2.5, 7.0])]
-    assert len(runs) == 2 and worker.stats.uncharted == 2 and worker.stats.processed == 2
-    assert len(worker.stats.compute_ms) == 2  # the timings are the charts' only
+    assert [seq for seq, _ in room.asked] == [1, 2, 3, 4] and {name for _, name in room.asked} == {"pcc-inference"}
+    assert [(o.position.position.seq, o.position.position.present) for o in got] == [(1, False), (2, True), (3, False), (4, True)]
+    assert [round(o.position.position.u, 2) for o in got if o.position.position.present] == [2.5, 2.5]
+    assert [o.occupancy is not None for o in got] == [False, True, True, True]
+    assert len(runs) == 2 and pipeline.stats.uncharted == 2 and pipeline.stats.processed == 2
+    assert len(pipeline.stats.compute_ms) == 2  # the timings are the charts' only
 
 
-def test_a_fast_model_runs_inline_a_slow_one_on_the_thread(tmp_path):
+def test_inline_work_runs_in_the_callers_thread_threaded_work_on_the_thread(tmp_path):
     model = load_model(make_model_dir(tmp_path / "m"), MESH)
-    assert 0 < model.run_ms < 1.0  # the fixture network is tiny
+    assert 0 < model.run_ms < 1.0  # the fixture network is tiny: a gateway runs it inline
     threads = []
-    worker = InferenceWorker(model, lambda e, c, m, t: threads.append(threading.current_thread().name),
-                             inline_below_ms=1.0)
+    worker = SuperframeWorker(_charting(model), lambda r: threads.append(threading.current_thread().name))
     worker.start()
     try:
-        assert worker.inline
-        worker.submit(epoch_at(1, 1, 1))  # returns after on_result ran, here
+        worker.inline = True
+        worker.submit(epoch_at(1, 1, 1))  # returns after deliver ran, here
         assert threads == [threading.current_thread().name]
-        slow = dataclasses.replace(model, run_ms=5.0)  # as the paper network measures at load
-        worker.swap(slow)
-        assert not worker.inline
+        worker.inline = False  # as for a model slower than inference_inline_below_ms
         worker.submit(epoch_at(2, 1, 1), block=True)
         assert worker.drain(5)
         assert threads[1] == "pcc-inference"
-        worker.swap(model)
+        worker.inline = True
         worker.submit(epoch_at(3, 1, 1))
-        assert threads[2] == threading.current_thread().name and worker.stats.processed == 3
+        assert threads[2] == threading.current_thread().name and worker.stats.submitted == 3
     finally:
         worker.stop()

@@ -14,10 +14,12 @@ import time
 import pytest
 
 from pcc.gateway.service.bus import Bus
-from pcc.gateway.service.ha_discovery import ZoneRef
-from pcc.gateway.service.mqtt import MqttPublisher
-from pcc.gateway.service.mqtt_settings import MqttSettings
+from pcc.gateway.service.events import ZoneEvent
+from pcc.gateway.service.mqtt.discovery import ZoneRef
+from pcc.gateway.service.mqtt.publisher import MqttPublisher
+from pcc.gateway.service.mqtt.settings import MqttSettings
 from tests.support.broker import Recorder, retained
+from tests.support.gateway import position_event
 
 pytestmark = [pytest.mark.asyncio, pytest.mark.realtime]  # realtime: `make test` runs it alone
 GW = "gw1"
@@ -32,18 +34,13 @@ def _settings(broker, **kw) -> MqttSettings:
     return MqttSettings(url=broker.url, gateway_id=GW, reconnect_min_s=0.1, reconnect_max_s=0.4, **kw)
 
 
-def _position(seq: int, t: float, *, x: float | None = 1.0, zones=()) -> dict:
-    return {"type": "position", "seq": seq, "t": t, "x": x, "y": None if x is None else 2.0, "chart": [0.1, 0.2],
-            "calibrated": True, "n_links": 14, "quality": 0.9, "zones": list(zones)}
-
-
 async def _feed(bus: Bus, seconds: float, *, seq0: int = 0, zones=(), x: float | None = 1.0) -> list[float]:
     """Positions at 40 Hz on the bus for `seconds`; returns the loop's period between them (s)."""
     periods, last = [], time.monotonic()
     start = time.monotonic()
     i = 0
     while time.monotonic() - start < seconds:
-        bus.publish("position", _position(seq0 + i, time.time(), x=x, zones=zones))
+        bus.publish(position_event(seq0 + i, time.time(), x=x, zones=zones, present=x is not None))
         i += 1
         await asyncio.sleep(max(0.0, start + i * 0.025 - time.monotonic()))
         now = time.monotonic()
@@ -106,14 +103,14 @@ async def test_discovery_rate_occupancy_events_and_clean_stop(mosquitto):
         assert await _retained(mosquitto.port, f"{BASE}/zone/1/occupancy") == "OFF"
 
         # a zone event: on the event topic, and the zone's occupancy turns ON (retained)
-        bus.publish("zone", {"type": "zone", "zone": 1, "name": "desk", "event": "enter", "t": time.time()})
+        bus.publish(ZoneEvent(1, "desk", "enter", time.time()))
         await _feed(bus, 0.2, zones=[1])
         event = json.loads((await _seen(rec, f"{BASE}/event")).payload)
         assert (event["zone"], event["name"], event["event"]) == (1, "desk", "enter")
         await _seen(rec, f"{BASE}/zone/1/occupancy", lambda m: m.payload == "ON")
         assert await _retained(mosquitto.port, f"{BASE}/zone/1/occupancy") == "ON"
 
-        # nobody there: room occupancy OFF
+        # nobody there (positions without coordinates, `present` false): room occupancy OFF
         await _feed(bus, 0.2, x=None)
         await _seen(rec, f"{BASE}/occupancy", lambda m: m.payload == "OFF")
 
@@ -163,7 +160,7 @@ async def test_broker_outage_the_feed_keeps_its_pace_and_the_publisher_catches_u
         mosquitto.stop()
         await _until(lambda: not pub.stats.connected, 5)
         # 3 s without a broker: the 40 Hz feed keeps its period; an event waits in the buffer
-        bus.publish("zone", {"type": "zone", "zone": 1, "name": "desk", "event": "enter", "t": time.time()})
+        bus.publish(ZoneEvent(1, "desk", "enter", time.time()))
         periods = await _feed(bus, 3.0, zones=[1])
         # (a single late tick is the shared machine, not the publisher: reconnect attempts cost < 1 ms)
         assert abs(sum(periods) / len(periods) - 0.025) < 0.002 and sorted(periods)[int(0.95 * len(periods))] < 0.04

@@ -7,10 +7,12 @@ import json
 import pytest
 
 from pcc.errors import UserError
-from pcc.gateway.service.ha_discovery import ZoneRef, discovery_payload, discovery_topic
-from pcc.gateway.service.mqtt import Outbox, Throttle
-from pcc.gateway.service.mqtt_settings import MqttSettings, load_mqtt_settings
-from pcc.gateway.service.mqtt_topics import Topics
+from pcc.gateway.service.events import OccupancyEvent, ZoneEvent
+from pcc.gateway.service.mqtt.discovery import ZoneRef, discovery_payload, discovery_topic
+from pcc.gateway.service.mqtt.publisher import Outbox, Throttle
+from pcc.gateway.service.mqtt.settings import MqttSettings, load_mqtt_settings
+from pcc.gateway.service.mqtt.topics import Topics
+from tests.support.gateway import position_event
 
 TOPICS = Topics("pcc", "gw")
 
@@ -31,11 +33,8 @@ def test_throttle_restarts_after_a_gap_or_a_clock_step_back():
     assert throttle.due(50.0)  # the clock went back
 
 
-def _pos(t, x=1.0, zones=None, **kw):
-    m = {"type": "position", "seq": int(t * 40), "t": t, "x": x, "y": None if x is None else 2.0, **kw}
-    if zones is not None:
-        m["zones"] = zones
-    return json.dumps(m)
+def _pos(t, x=1.0, zones=(), present=True):
+    return position_event(int(t * 40), t, x=x, zones=zones, present=present)
 
 
 def test_outbox_occupancy_on_change_retained_and_positions_throttled():
@@ -43,17 +42,17 @@ def test_outbox_occupancy_on_change_retained_and_positions_throttled():
     box.connected = True
     box.set_zones([ZoneRef(1, "desk")])
     for i in range(40):
-        box.on_text(_pos(1000 + i / 40, zones=[]))
+        box.on_event(_pos(1000 + i / 40, zones=[]))
     out = box.take()
     retained = [(o.topic, o.payload) for o in out if o.retain]
     assert retained == [("pcc/gw/zone/1/occupancy", "OFF"), ("pcc/gw/occupancy", "ON")]
     assert [o.topic for o in out if not o.retain] == ["pcc/gw/position"] * 2
     assert box.take() == []
-    # unchanged state sends nothing; `present` wins over coordinates (the presence detector's field)
-    box.on_text(_pos(1001.0, zones=[]))
-    box.on_text(_pos(1001.025, present=False, zones=[]))
+    # unchanged state sends nothing; the position's `present` decides, not its coordinates
+    box.on_event(_pos(1001.0, zones=[]))
+    box.on_event(_pos(1001.025, present=False, zones=[]))
     assert [(o.topic, o.payload) for o in box.take() if o.retain] == [("pcc/gw/occupancy", "OFF")]
-    box.on_text(json.dumps({"type": "occupancy", "present": True, "t": 1001.05}))
+    box.on_event(OccupancyEvent(True, 1001.05))
     assert [(o.topic, o.payload) for o in box.take()] == [("pcc/gw/occupancy", "ON")]
 
 
@@ -61,12 +60,12 @@ def test_outbox_events_survive_an_outage_positions_do_not():
     box = Outbox(TOPICS, position_rate_hz=2.0, buffer_size=3)
     box.set_zones([ZoneRef(1, "desk")])
     box.connected = True
-    box.on_text(_pos(10.0))
+    box.on_event(_pos(10.0))
     box.connected = False  # the queued position is stale by the time the broker returns
     for i in range(20):
-        box.on_text(_pos(10.5 + i / 2))
+        box.on_event(_pos(10.5 + i / 2))
     for t in (11.0, 12.0, 13.0, 14.0):
-        box.on_text(json.dumps({"type": "zone", "zone": 1, "name": "desk", "event": "enter" if t % 2 else "exit", "t": t}))
+        box.on_event(ZoneEvent(1, "desk", "enter" if t % 2 else "exit", t))
     assert box.stats.positions_dropped_disconnected == 21
     assert box.stats.dropped_buffer == 1
     box.connected = True

@@ -4,7 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from pcc.gateway.service.positions import ChartHistory, ConstantVelocityKalman, PositionEstimator, Transform
+from pcc.gateway.service.pipeline.positions import (
+    ChartHistory,
+    ConstantVelocityKalman,
+    PositionEstimator,
+    Transform,
+)
 
 
 def _update(est, seq, t, uv, n_fresh=14, degraded=False):

@@ -11,8 +11,9 @@ import numpy as np
 import pytest
 
 from pcc.dataset import write_recording
-from pcc.gateway.replay_cli import recording_epochs
-from pcc.gateway.service.inference import MeshSpec, load_model
+from pcc.gateway.acquisition.recorder import replay_epochs
+from pcc.gateway.contract import MeshSpec
+from pcc.gateway.service.pipeline.inference import load_model
 from pcc.models.data import background_from_recording, prepare
 from pcc.runtime.preprocessing import COMPLEX_RESIDUAL, PREPROCESSING_KINDS
 from tests.support.gateway import make_model_dir
@@ -50,7 +51,7 @@ def test_gateway_and_trainer_tensors_agree(recording, tmp_path, links, kind):
     lost = rec.extras.get("link_lost")
     sel = [rec.meta.links.index(link) for link in model_links]
     n_complete = n_held = 0
-    for epoch in recording_epochs(path):
+    for epoch in replay_epochs(path):
         x = model.epoch_tensor(epoch)[0]
         i = epoch.seq
         if lost is None or not lost[i, sel].any():

@@ -1,5 +1,5 @@
 """`presence_ignore_areas_m`: floor areas whose reflections do not count as presence, turned into
-CIR taps from the mesh's node positions (gateway/service/room.py)."""
+CIR taps from the mesh's node positions (gateway/service/pipeline/room_monitor.py)."""
 
 from __future__ import annotations
 
@@ -7,8 +7,10 @@ import numpy as np
 import pytest
 
 from pcc.errors import UserError
-from pcc.gateway.service.inference import MeshSpec
-from pcc.gateway.service.room import RoomMonitor, ignore_areas_for, ignored_taps
+from pcc.gateway.cli import with_simulated_room
+from pcc.gateway.contract import MeshSpec
+from pcc.gateway.service.pipeline.room_monitor import RoomMonitor, ignored_taps
+from pcc.gateway.service.room_plan import RoomPlan
 from pcc.gateway.service.settings import ServeSettings
 
 NODES = ({"id": 0, "role": "transceiver", "x": 0.0, "y": 0.0, "z": 1.0},
@@ -39,10 +41,15 @@ def test_a_bad_area_or_a_mesh_without_positions_is_refused():
 
 
 def test_the_simulated_room_declares_its_door_and_a_setting_wins(tmp_path):
-    simulated = ServeSettings(data_dir=tmp_path, simulate=True)
-    (area,) = ignore_areas_for(simulated)
+    """`pcc serve --simulate` resolves the scenario's room into the settings once (gateway/cli.py);
+    the service then reads only the settings (`RoomPlan`)."""
+    simulated = with_simulated_room(ServeSettings(data_dir=tmp_path, simulate=True))
+    (area,) = RoomPlan.resolve(simulated, MESH).ignore_areas_m
     assert len(area) >= 3
-    assert ignore_areas_for(ServeSettings(data_dir=tmp_path, simulate=True, presence_ignore_areas_m=[])) == []
-    assert ignore_areas_for(ServeSettings(data_dir=tmp_path)) == []
+    plan = RoomPlan.resolve(simulated, MESH)
+    assert plan.outline() is not None and len(plan.walk_zone_m) == 4  # the scenario's floor and walking zone
+    declared = with_simulated_room(ServeSettings(data_dir=tmp_path, simulate=True, presence_ignore_areas_m=[]))
+    assert RoomPlan.resolve(declared, MESH).ignore_areas_m == []
+    assert RoomPlan.resolve(ServeSettings(data_dir=tmp_path), MESH).ignore_areas_m == []
     monitor = RoomMonitor(n_links=3, n_taps=90, rate_hz=40.0, background_path=None, ignore=ignored_taps([DOOR], MESH))
     assert monitor.occupancy()["ignored_taps"] == int(ignored_taps([DOOR], MESH).sum())

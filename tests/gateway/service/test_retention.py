@@ -1,4 +1,4 @@
-"""The position log's retention rule (gateway/service/retention.py) on a real SQLite file and PostgreSQL."""
+"""The position log's retention rule (gateway/service/store/retention.py) on a real SQLite file and PostgreSQL."""
 
 from __future__ import annotations
 
@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from pcc.gateway.service.db import Store
-from pcc.gateway.service.retention import RetentionRule
+from pcc.gateway.service.store import Store
+from pcc.gateway.service.store.retention import RetentionRule
 
 RULE = RetentionRule(full_rate_s=100.0, downsample_s=1.0, retention_s=500.0, prune_every_s=20.0)
 RATE_HZ = 10.0
@@ -70,7 +70,7 @@ def test_the_log_stays_bounded_on_postgres(postgres_url):
         with store.session() as s, s.begin():
             from sqlalchemy import delete
 
-            from pcc.gateway.service.db.models import PositionRow
+            from pcc.gateway.service.store.tables import PositionRow
 
             s.execute(delete(PositionRow))
         check_log_stays_bounded(store, seconds=800.0)

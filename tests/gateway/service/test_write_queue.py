@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import asyncio
 
-from pcc.gateway.service.write_queue import WriteQueue
+from pcc.gateway.service.store.write_queue import WriteQueue
 
 
 def test_a_failed_batch_waits_for_the_next_try_and_the_bound_drops_the_oldest():

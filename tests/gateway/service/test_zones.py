@@ -1,4 +1,4 @@
-"""Zone geometry checks and the enter/exit hysteresis rule (gateway/service/zones.py docstring)."""
+"""Zone geometry checks and the enter/exit hysteresis rule (gateway/service/zones/geometry.py docstring)."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from pcc.gateway.service.zones import Zone, ZoneError, ZoneTracker, check_zone, room_polygon
+from pcc.gateway.service.zones.geometry import Zone, ZoneError, ZoneTracker, check_zone, room_polygon
 
 ROOM = room_polygon(11.0, 8.0)
 SQUARE = [[2.0, 2.0], [4.0, 2.0], [4.0, 4.0], [2.0, 4.0]]

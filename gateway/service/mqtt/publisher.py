@@ -1,12 +1,13 @@
-"""MQTT publisher: what the pipeline puts on the bus, out to a broker (CONTRACT.md, "MQTT"; docs/mqtt.md).
+"""MQTT publisher: what the pipeline puts on the bus, out to a broker (docs/contract.md, "MQTT"; docs/mqtt.md).
 
-    Bus --(bounded subscription, oldest dropped)--> consume task --> Outbox --> connection task --> broker
+    Bus --(bounded subscription of typed events, oldest dropped)--> consume task --> Outbox
+        --> connection task --> broker
 
 The publisher is one more bus subscriber, so the 40 Hz pipeline never waits for it: the bus
 drops the oldest message when the publisher falls behind and counts it. Two tasks on the event
 loop do the rest:
 
-* the consume task turns bus messages into MQTT messages in the `Outbox` (pure, no I/O):
+* the consume task turns bus events into MQTT messages in the `Outbox` (pure, no I/O):
   positions throttled to `position_rate_hz`; room and zone occupancy kept as retained state,
   sent on change; zone events queued in a bounded buffer that survives a broker outage;
 * the connection task (aiomqtt on paho-mqtt) connects with `offline` as its retained last
@@ -33,13 +34,16 @@ from collections import OrderedDict, deque
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from pcc.gateway.service.ha_discovery import ZoneRef, discovery_payload, discovery_topic
-from pcc.gateway.service.mqtt_settings import MqttSettings
-from pcc.gateway.service.mqtt_topics import Topics
+from pcc import __version__
+from pcc.constants import SUPERFRAME_RATE_HZ
+from pcc.gateway.service.events import Event, OccupancyEvent, PositionEvent, Topic, ZoneEvent
+from pcc.gateway.service.mqtt.discovery import ZoneRef, discovery_payload, discovery_topic
+from pcc.gateway.service.mqtt.settings import MqttSettings
+from pcc.gateway.service.mqtt.topics import Topics
 
 log = logging.getLogger("pcc.gateway.mqtt")
 
-BUS_TOPICS = ("position", "zone", "occupancy")
+BUS_TOPICS = (Topic.POSITION, Topic.ZONE, Topic.OCCUPANCY)
 QOS_STATE = 1  # status, occupancy, events, discovery: delivered at least once
 QOS_POSITION = 0  # positions: the next one replaces a lost one
 
@@ -60,7 +64,7 @@ class Throttle:
     At or above the frame rate every item is due.
     """
 
-    def __init__(self, rate_hz: float, frame_rate_hz: float = 40.0) -> None:
+    def __init__(self, rate_hz: float, frame_rate_hz: float = SUPERFRAME_RATE_HZ) -> None:
         self.every = rate_hz >= frame_rate_hz
         self.period_s = 1.0 / rate_hz
         self.tolerance_s = 0.5 / frame_rate_hz
@@ -90,18 +94,16 @@ class OutboxStats:
     positions_dropped_disconnected: int = 0
     events_queued: int = 0
     dropped_buffer: int = 0  # events and positions pushed out of a full buffer
-    bad_messages: int = 0
 
 
 class Outbox:
-    """Bus messages in, MQTT messages out (pure: the connection task calls `take`).
+    """Bus events in, MQTT messages out (pure: the connection task calls `take`).
 
-    Room presence comes from the position's `present` field; a position without it counts as
-    present when it has coordinates (until the presence detector fills the field). An
-    `occupancy` bus message sets it too.
+    Room presence comes from each position's `present`; an `OccupancyEvent` sets it too. A
+    position's payload is its event's JSON text, the same the WebSocket clients get.
     """
 
-    def __init__(self, topics: Topics, *, position_rate_hz: float, frame_rate_hz: float = 40.0,
+    def __init__(self, topics: Topics, *, position_rate_hz: float, frame_rate_hz: float = SUPERFRAME_RATE_HZ,
                  buffer_size: int = 1000) -> None:
         self.topics = topics
         self.throttle = Throttle(position_rate_hz, frame_rate_hz)
@@ -130,45 +132,33 @@ class Outbox:
             self._queue = kept
 
     # ----- inputs --------------------------------------------------------------------------
-    def on_text(self, text: str) -> None:
-        try:
-            message = json.loads(text)
-            kind = message.get("type")
-        except (ValueError, AttributeError):
-            self.stats.bad_messages += 1
-            return
-        if kind == "position":
-            self._on_position(message, text)
-        elif kind == "zone":
-            self._on_zone_event(message, text)
-        elif kind == "occupancy" and "present" in message:
-            self._set_present(bool(message["present"]))
+    def on_event(self, event: Event) -> None:
+        if isinstance(event, PositionEvent):
+            self._on_position(event)
+        elif isinstance(event, ZoneEvent):
+            self._on_zone_event(event)
+        elif isinstance(event, OccupancyEvent):
+            self._set_present(event.present)
 
-    def _on_position(self, message: dict, text: str) -> None:
-        present = message.get("present")
-        if present is None:
-            present = message.get("x") is not None and message.get("y") is not None
-        self._set_present(bool(present))
-        zones = message.get("zones")
-        if isinstance(zones, list):  # the debounced state: repairs a zone event the bus dropped
-            inside = set(zones)
-            for zone_id in self._zone_names:
-                self._set_zone(zone_id, zone_id in inside)
-        t = message.get("t")
-        if not isinstance(t, int | float) or not math.isfinite(t) or not self.throttle.due(float(t)):
+    def _on_position(self, event: PositionEvent) -> None:
+        position = event.position
+        self._set_present(position.present)
+        inside = set(event.zones)  # the debounced state: repairs a zone event the bus dropped
+        for zone_id in self._zone_names:
+            self._set_zone(zone_id, zone_id in inside)
+        if not math.isfinite(position.t) or not self.throttle.due(position.t):
             self.stats.positions_throttled += 1
             return
         if not self.connected:
             self.stats.positions_dropped_disconnected += 1
             return
-        self._push(Outgoing(self.topics.position, text, QOS_POSITION, False))
+        self._push(Outgoing(self.topics.position, event.json, QOS_POSITION, False))
 
-    def _on_zone_event(self, message: dict, text: str) -> None:
-        zone_id = message.get("zone")
-        if isinstance(zone_id, int) and message.get("event") in ("enter", "exit"):
-            self._set_zone(zone_id, message["event"] == "enter")
+    def _on_zone_event(self, event: ZoneEvent) -> None:
+        if event.event in ("enter", "exit"):
+            self._set_zone(event.zone, event.event == "enter")
         self.stats.events_queued += 1
-        self._push(Outgoing(self.topics.event, text, QOS_STATE, False))
+        self._push(Outgoing(self.topics.event, event.json, QOS_STATE, False))
 
     def _set_present(self, present: bool) -> None:
         if present != self._present:
@@ -259,7 +249,8 @@ class MqttPublisher:
     tolerance); `sw_version` goes into discovery.
     """
 
-    def __init__(self, settings: MqttSettings, bus, *, frame_rate_hz: float = 40.0, sw_version: str = "0.1.0") -> None:
+    def __init__(self, settings: MqttSettings, bus, *, frame_rate_hz: float = SUPERFRAME_RATE_HZ,
+                 sw_version: str = __version__) -> None:
         if not settings.enabled:
             raise ValueError("MQTT settings without a URL")
         self.settings = settings
@@ -333,11 +324,9 @@ class MqttPublisher:
         sub = self._subscription
         assert sub is not None
         while True:
-            text = await sub.get()
-            self.outbox.on_text(text)
+            self.outbox.on_event(await sub.get())
             while not sub.queue.empty():  # take what is there in one go, then wake the sender once
-                self.outbox.on_text(sub.queue.get_nowait())
-                sub.delivered += 1
+                self.outbox.on_event(sub.get_nowait())
             if self.outbox.pending():
                 self._wake.set()
 

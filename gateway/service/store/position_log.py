@@ -1,7 +1,7 @@
 """The position log: every published position, batched into the database off the event loop.
 
 The hot path only appends a row to a bounded deque; a background task writes the batch every
-`position_log_flush_s` and applies the retention rule (gateway/service/retention.py: full rate for
+`position_log_flush_s` and applies the retention rule (gateway/service/store/retention.py: full rate for
 the last hour, one row a second for the day, nothing older; on the data's own clock). When the database
 is away rows wait (up to MAX_PENDING_ROWS, ~80 min at 40 Hz, the oldest dropped first and
 counted) and are written once it answers again.
@@ -13,11 +13,14 @@ import asyncio
 import logging
 import math
 
-from pcc.gateway.service.db import Store
+from sqlalchemy.exc import SQLAlchemyError
+
+from pcc.gateway.service.errors import StorageUnavailable
+from pcc.gateway.service.events import Position
 from pcc.gateway.service.health import PositionLogHealth
-from pcc.gateway.service.positions import Position
-from pcc.gateway.service.retention import PrunePlan, RetentionRule
-from pcc.gateway.service.write_queue import WriteQueue
+from pcc.gateway.service.store import Store
+from pcc.gateway.service.store.retention import PrunePlan, RetentionRule
+from pcc.gateway.service.store.write_queue import WriteQueue
 
 log = logging.getLogger(__name__)
 
@@ -78,6 +81,15 @@ class PositionLog:
     async def flush(self) -> None:
         async with self._db:
             await self._pending.flush()
+
+    async def history(self, start: float, end: float, max_points: int):
+        """The logged positions in [start, end], at most `max_points` evenly spaced, with what the
+        last second added; (rows, total). StorageUnavailable when the database is away."""
+        await self.flush()
+        try:
+            return await asyncio.to_thread(self.store.positions_downsampled, start, end, max_points)
+        except SQLAlchemyError as exc:
+            raise StorageUnavailable.because("", exc) from exc
 
     @property
     def rows_written(self) -> int:

@@ -19,7 +19,7 @@ from sqlalchemy.exc import ArgumentError, OperationalError
 from sqlalchemy.orm import Session, sessionmaker
 
 from pcc.errors import UserError
-from pcc.gateway.service.db.models import (
+from pcc.gateway.service.store.tables import (
     Calibration,
     LinkEvent,
     ModelRecord,

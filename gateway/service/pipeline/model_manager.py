@@ -14,13 +14,14 @@ from pathlib import Path
 
 from sqlalchemy.exc import SQLAlchemyError
 
-from pcc.gateway.service.calibrator import Calibrator
-from pcc.gateway.service.db import Store
+from pcc.gateway.contract import MeshSpec
 from pcc.gateway.service.errors import InvalidRequest, StorageUnavailable
-from pcc.gateway.service.inference import LoadedModel, MeshSpec, ModelError, load_model
-from pcc.gateway.service.positions import Transform
+from pcc.gateway.service.pipeline.calibrator import Calibrator
+from pcc.gateway.service.pipeline.inference import LoadedModel, ModelError, load_model
+from pcc.gateway.service.pipeline.positions import Transform
+from pcc.gateway.service.store import Store
 
-REPO_ROOT = Path(__file__).resolve().parents[2]
+REPO_ROOT = Path(__file__).resolve().parents[3]
 SHIPPED_MODEL_DIR = REPO_ROOT / "models" / "pretrained"
 
 

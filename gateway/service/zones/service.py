@@ -1,8 +1,8 @@
 """The zones of a running gateway: the stored set, its checks, the tracker and the event log.
 
-    API --create/replace/delete--> check (pcc.gateway.service.zones) --> database --> tracker, listeners
-    inference thread --annotate(position message)--> tracker.update --> `zones` + events
-    event loop --publish(events)--> bus ("zone") and the zone_events table (batched, off the loop)
+    API --create/replace/delete--> check (pcc.gateway.service.zones.geometry) --> database --> tracker, listeners
+    pipeline (per superframe) --position--> tracker.update --> occupied zones + events
+    event loop --record(events)--> the zone_events table (batched, off the loop)
 
 A request is checked completely before anything is written, so a refused zone leaves the database,
 the tracker and the MQTT discovery as they were. Listeners (the MQTT publisher) hear about every
@@ -15,27 +15,21 @@ import asyncio
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
-import shapely
 from shapely.geometry.base import BaseGeometry
 from sqlalchemy.exc import IntegrityError, SQLAlchemyError
 
-from pcc.errors import UserError
 from pcc.gateway.service.errors import InvalidRequest, NotFound, StorageUnavailable
 from pcc.gateway.service.health import ZonesHealth
-from pcc.gateway.service.write_queue import WriteQueue
-from pcc.gateway.service.zones import (
+from pcc.gateway.service.store.write_queue import WriteQueue
+from pcc.gateway.service.zones.geometry import (
     Zone,
     ZoneError,
     ZoneEvent,
     ZoneTracker,
     check_zone,
-    polygon_from_points,
-    room_polygon,
 )
 
 MAX_PENDING_EVENTS = 100_000
-#: a real mesh's nodes hang on or near the walls: the room is taken as their outline grown by this
-NODE_OUTLINE_MARGIN_M = 1.0
 
 
 class ZoneNotFound(NotFound):
@@ -52,34 +46,16 @@ class ZoneInput:
     dwell_s: float | None = None
 
 
-def room_for(settings, mesh) -> BaseGeometry | None:
-    """The room's floor: the setting, else the simulated scenario's room, else the nodes' outline
-    grown by NODE_OUTLINE_MARGIN_M (None when the nodes span no area: no room check)."""
-    if settings.room_polygon_m:
-        try:
-            return polygon_from_points(settings.room_polygon_m, "room_polygon_m")
-        except ZoneError as exc:
-            raise UserError(f"invalid serve settings: {exc}") from None
-    if settings.simulate:
-        from pcc.simulator import load_scenario
-
-        size = load_scenario(settings.simulate_scenario).room.size_m
-        return room_polygon(size[0], size[1])
-    points = shapely.multipoints([(float(n["x"]), float(n["y"])) for n in mesh.nodes]) if mesh.nodes else None
-    if points is None or shapely.convex_hull(points).area <= 0:
-        return None
-    return shapely.convex_hull(points).buffer(NODE_OUTLINE_MARGIN_M, join_style="mitre")
-
-
 class ZoneService:
     def __init__(self, store, room: BaseGeometry | None, *, default_margin_m: float, default_dwell_s: float,
-                 max_zones: int = 100) -> None:
+                 max_zones: int = 100, tracker: ZoneTracker | None = None) -> None:
+        """`tracker`: the one the pipeline updates with every position (a new one by default)."""
         self.store = store
         self.room = room
         self.default_margin_m = float(default_margin_m)
         self.default_dwell_s = float(default_dwell_s)
         self.max_zones = int(max_zones)
-        self.tracker = ZoneTracker()
+        self.tracker = tracker if tracker is not None else ZoneTracker()
         self._zones: dict[int, Zone] = {}
         self._lock = asyncio.Lock()
         self._pending = WriteQueue(store.log_zone_events, max_rows=MAX_PENDING_EVENTS, what="zone event")
@@ -172,22 +148,11 @@ class ZoneService:
         for listener in self.listeners:
             listener(zones, occupied)
 
-    # ----- the hot path --------------------------------------------------------------------
-    def annotate(self, message: dict) -> list[ZoneEvent]:
-        """Inference thread: add `zones` (occupied zone ids) to a position message; return the
-        events this position completed. Presence: the message's `present`, else coordinates."""
-        x, y = message.get("x"), message.get("y")
-        present = message.get("present", x is not None and y is not None)
-        xy = (x, y) if present and x is not None and y is not None else None
-        occupied, events = self.tracker.update(float(message["t"]), xy)
-        message["zones"] = occupied
-        return events
-
-    def publish(self, events: Sequence[ZoneEvent], bus) -> None:
-        """Event loop: each event to the bus (/ws, SSE, MQTT) and to the database queue."""
+    # ----- events ---------------------------------------------------------------------------
+    def record(self, events: Sequence[ZoneEvent]) -> None:
+        """Event loop: count the pipeline's zone events and queue them for the database."""
         for event in events:
             self.events_total[event.event] = self.events_total.get(event.event, 0) + 1
-            bus.publish("zone", event.to_message())
             self._pending.append({"zone_id": event.zone, "name": event.name, "event": event.event, "t": event.t})
 
     async def flush(self) -> None:

@@ -5,7 +5,7 @@ magnitudes are computed once and go to the occupancy detector (`pcc.runtime.pres
 running mean compared with the model's training room (`pcc.runtime.environment`). The empty-room
 background is kept in the data directory, so a restart does not forget it; `capture_background`
 measures it on purpose while the installer keeps the room empty. A `complex_residual` chart's
-empty room (`pcc.gateway.service.chart_background`) is captured and learnt from the same frames.
+empty room (`pcc.gateway.service.pipeline.chart_background`) is captured and learnt from the same frames.
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ import numpy as np
 
 from pcc.errors import UserError
 from pcc.gateway.contract import Epoch
-from pcc.gateway.service.chart_background import ChartBackground
+from pcc.gateway.service.pipeline.chart_background import ChartBackground
 from pcc.runtime.environment import ENVIRONMENT_WARNING_SCORE, InputStats
 from pcc.runtime.presence import (
     Background,
@@ -36,24 +36,12 @@ MAX_IGNORED_SHARE = 0.5  # of a link's taps that declared areas may reach
 ENVIRONMENT_TAU_S = 60.0  # the running mean of the live room: long enough that a walk averages out
 
 
-def ignore_areas_for(settings) -> list[list[tuple[float, float]]]:
-    """The `presence_ignore_areas_m` setting, else the simulated scenario's door sweep, else none."""
-    if settings.presence_ignore_areas_m is not None:
-        return settings.presence_ignore_areas_m
-    if settings.simulate:
-        from pcc.simulator import load_scenario
-
-        door = load_scenario(settings.simulate_scenario).door
-        return [door.swept_area()] if door is not None else []
-    return []
-
-
 def ignored_taps(areas: list, mesh) -> np.ndarray | None:
     """(L, T) bool of the taps the areas' reflections reach on each of the mesh's links (None: no
     areas); UserError when an area is not a polygon or the mesh's nodes have no positions."""
     if not areas:
         return None
-    from pcc.gateway.service.zones import ZoneError, polygon_from_points
+    from pcc.gateway.service.zones.geometry import ZoneError, polygon_from_points
 
     try:
         polygons = [polygon_from_points(a, f"presence_ignore_areas_m[{i}]") for i, a in enumerate(areas)]

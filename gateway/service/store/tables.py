@@ -86,7 +86,7 @@ class LinkEvent(Base):
 
 
 class ZoneRow(Base):
-    """A zone: a named polygon in room metres with its hysteresis (gateway/service/zones.py)."""
+    """A zone: a named polygon in room metres with its hysteresis (gateway/service/zones/geometry.py)."""
 
     __tablename__ = "zones"
 

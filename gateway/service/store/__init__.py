@@ -5,7 +5,8 @@ find again after a restart lives here: the calibrations, the model registry, the
 the node and link events.
 """
 
-from pcc.gateway.service.db.models import (
+from pcc.gateway.service.store.store import Store, migrate, sqlite_url_for
+from pcc.gateway.service.store.tables import (
     Base,
     Calibration,
     LinkEvent,
@@ -15,7 +16,6 @@ from pcc.gateway.service.db.models import (
     ZoneEventRow,
     ZoneRow,
 )
-from pcc.gateway.service.db.store import Store, migrate, sqlite_url_for
 
 __all__ = [
     "Base",

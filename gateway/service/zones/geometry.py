@@ -38,6 +38,7 @@ from shapely.geometry import Polygon
 from shapely.geometry.base import BaseGeometry
 
 from pcc.gateway.service.errors import InvalidRequest
+from pcc.gateway.service.events import ZoneEvent
 
 DEFAULT_MARGIN_M = 0.2
 DEFAULT_DWELL_S = 1.0
@@ -146,18 +147,6 @@ class Zone:
     def to_dict(self) -> dict:
         return {"id": self.id, "name": self.name, "polygon": [list(p) for p in self.polygon],
                 "margin_m": self.margin_m, "dwell_s": self.dwell_s}
-
-
-@dataclass(frozen=True)
-class ZoneEvent:
-    zone: int
-    name: str
-    event: str  # "enter" | "exit"
-    t: float
-
-    def to_message(self) -> dict:
-        """The CONTRACT.md zone event."""
-        return {"type": "zone", "zone": self.zone, "name": self.name, "event": self.event, "t": self.t}
 
 
 @dataclass

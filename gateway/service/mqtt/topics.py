@@ -1,4 +1,4 @@
-"""The gateway's MQTT topic names (CONTRACT.md, "MQTT"), in one place for the publisher and discovery."""
+"""The gateway's MQTT topic names (docs/contract.md, "MQTT"), in one place for the publisher and discovery."""
 
 from __future__ import annotations
 

@@ -1,6 +1,4 @@
-"""ONNX inference for the gateway: load and check a model directory, run it off the event loop.
-
-Two rules shape this module:
+"""The model that draws the chart: load a model directory, check it against the mesh, warm it up.
 
 * **A model is refused before it serves, never after.** `load_model` validates `model.json`
   (`pcc.runtime.model_dir`), checks it against the mesh the gateway runs (the model's links must all
@@ -8,41 +6,24 @@ Two rules shape this module:
   normalisation constants must be finite), builds the onnxruntime session, checks the graph's
   input and output against `model.json`, and warms it up: a model that fails any step raises a
   `ModelError` naming the step, and whatever was serving keeps serving.
-* **Work never queues without bound.** The `InferenceWorker` thread holds at most `max_pending`
-  epochs (2). If inference falls behind the mesh, a new epoch pushes out the oldest pending one,
-  which is counted in `skipped`: a position that is late is worth less than the next one. Two
-  slots rather than one because the acquisition releases an epoch with a lost report only when
-  the next superframe shows the report is not coming, so that epoch and the next arrive together
-  and both deserve a position. Replay, which must process every frame, submits with
-  ``block=True`` instead.
-* **A fast model runs where the epoch arrives.** Handing an epoch to the thread and the result
-  back to the event loop costs two wake-ups and two GIL hand-overs, more than the whole `lite`
-  network (0.1-0.2 ms). A model whose single-frame run, timed at load (`run_ms`), is at most
-  `inline_below_ms` (1 ms by default) is therefore run inline in `submit`, in the caller's thread,
-  with nothing to queue and so nothing to skip; a slower one (the `paper` network) keeps the
-  thread, so that it never blocks the event loop. The choice is made again at each model swap.
-* **No chart nobody will see.** `wants_chart(epoch)`, when given, runs first (the gateway's
-  presence detector): an epoch it declines is handed on with no chart (`None`) and counted in
-  `uncharted`, since a position is not reported while the room is empty; the network and its
-  preprocessing were the larger part of an empty room's frame.
+* **Timed at load.** The median single-frame run after the warm-up (`run_ms`) decides whether the
+  model runs inline where epochs arrive or on the superframe worker's thread (`pipeline.worker`).
+* `LoadedModel.epoch_chart` is the one per-superframe call: the trainer's preprocessing
+  (`pcc.runtime.preprocessing`) and the onnxruntime session.
 """
 
 from __future__ import annotations
 
 import hashlib
-import threading
 import time
-from collections import deque
-from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 import onnxruntime as ort
 
-from pcc.constants import WINDOW_TAPS
 from pcc.errors import UserError
-from pcc.gateway.contract import Epoch
+from pcc.gateway.contract import Epoch, MeshSpec
 from pcc.runtime.model_dir import ModelDirError, ModelInfo, load_model_dir
 from pcc.runtime.onnx_session import SessionConfig, make_session
 from pcc.runtime.preprocessing import CirPreprocessor, PreprocessingError
@@ -53,28 +34,6 @@ TIMED_RUNS = 10  # after the warm-up: the median is `run_ms`, which decides inli
 
 class ModelError(UserError):
     """A model directory the gateway refuses: unreadable, corrupt, or not made for this mesh."""
-
-
-@dataclass(frozen=True)
-class MeshSpec:
-    """What the mesh delivers, to check a model against: link order, window, first-path tap."""
-
-    links: tuple[str, ...]
-    window_taps: int = WINDOW_TAPS
-    first_path_tap: int | None = None
-    rate_hz: float | None = None
-    nodes: tuple[dict, ...] = ()  # id, role, x, y, z: for the dashboard's room plan
-
-    @classmethod
-    def from_config(cls, config) -> MeshSpec:
-        """From a `pcc.gateway.acquisition.settings.MeshConfig`."""
-        return cls(
-            links=tuple(config.links),
-            window_taps=int(config.radio.cir_taps),
-            first_path_tap=int(config.first_path_tap),
-            rate_hz=float(config.superframe_rate_hz),
-            nodes=tuple({"id": n.id, "role": n.role, "x": n.x, "y": n.y, "z": n.z} for n in config.nodes),
-        )
 
 
 def model_sha256(model_dir: Path, onnx_path: Path) -> str:
@@ -251,146 +210,3 @@ def load_model(path: str | Path, mesh: MeshSpec, *, threads: int = 1) -> LoadedM
     if not np.isfinite(out).all():
         raise ModelError(f"{model_dir.onnx_path} returns non-finite chart coordinates on the mean training input")
     return model
-
-
-@dataclass
-class InferenceStats:
-    submitted: int = 0
-    processed: int = 0
-    uncharted: int = 0  # declined by `wants_chart` (nobody there): handed on without a chart
-    skipped: int = 0  # replaced while pending: inference fell behind
-    errors: int = 0
-    last_error: str | None = None
-    latency_ms: list[float] = field(default_factory=list)  # last report -> chart, recent window
-    compute_ms: list[float] = field(default_factory=list)  # preprocessing + onnxruntime alone
-    emit_ms: list[float] = field(default_factory=list)  # epoch released by the ring buffer -> chart
-
-
-ResultCallback = Callable[[Epoch, "np.ndarray | None", LoadedModel, float], None]
-
-
-class InferenceWorker:
-    """One thread, two pending slots, the newest epoch wins; or inline for a fast model (see the
-    module docstring).
-
-    `on_result(epoch, chart, model, t_done_monotonic)` runs in the worker thread, or inline in the
-    thread that called `submit`; it must be quick and hand anything for the event loop over with
-    `loop.call_soon_threadsafe` when it is not on the loop. `wants_chart(epoch)` runs just before
-    the chart, in the same thread; False hands the epoch on with `chart` None.
-    """
-
-    LATENCY_WINDOW = 2000
-
-    def __init__(self, model: LoadedModel, on_result: ResultCallback, *, name: str = "pcc-inference",
-                 max_pending: int = 2, inline_below_ms: float = 0.0,
-                 wants_chart: Callable[[Epoch], bool] | None = None) -> None:
-        self._on_result = on_result
-        self._wants_chart = wants_chart
-        # one lock, two conditions: the thread waits for work, submit(block) and drain for room or
-        # idleness; an inline epoch then wakes nobody who cannot use it
-        lock = threading.Lock()
-        self._cond = threading.Condition(lock)
-        self._work = threading.Condition(lock)
-        self.max_pending = max(1, int(max_pending))
-        self.inline_below_ms = float(inline_below_ms)
-        self._pending: deque[Epoch] = deque()
-        self._busy = False  # an epoch is being processed (by the thread or inline): one at a time
-        self._stop = False
-        self.stats = InferenceStats()
-        self._thread = threading.Thread(target=self._run, name=name, daemon=True)
-        self.swap(model)
-
-    @property
-    def model(self) -> LoadedModel:
-        return self._model
-
-    def swap(self, model: LoadedModel) -> LoadedModel | None:
-        """Serve `model` from the next epoch on; returns the previous one. (Reference swap: atomic.)"""
-        old, self._model = getattr(self, "_model", None), model
-        self.inline = model.run_ms <= self.inline_below_ms
-        return old
-
-    def start(self) -> None:
-        self._thread.start()
-
-    def stop(self, timeout_s: float = 5.0) -> None:
-        with self._cond:
-            self._stop = True
-            self._cond.notify_all()
-            self._work.notify_all()
-        if self._thread.is_alive():
-            self._thread.join(timeout_s)
-
-    def submit(self, epoch: Epoch, *, block: bool = False, timeout_s: float | None = None) -> None:
-        """Hand over an epoch. Inline for a fast model when nothing else is in flight; otherwise
-        queued, non-blocking by default: when `max_pending` epochs wait, the oldest is dropped and
-        counted."""
-        with self._cond:
-            self.stats.submitted += 1
-            inline = self.inline and not self._pending and not self._busy and not self._stop
-            if inline:
-                self._busy = True
-            else:
-                if block:
-                    self._cond.wait_for(lambda: len(self._pending) < self.max_pending or self._stop, timeout=timeout_s)
-                if len(self._pending) >= self.max_pending:
-                    self._pending.popleft()
-                    self.stats.skipped += 1
-                self._pending.append(epoch)
-                self._work.notify()
-                return
-        try:
-            self._process(epoch)
-        finally:
-            with self._cond:
-                self._busy = False
-                if self._pending:
-                    self._work.notify()
-                self._cond.notify_all()
-
-    def drain(self, timeout_s: float = 10.0) -> bool:
-        """Wait until nothing is pending or running (replay's end)."""
-        with self._cond:
-            return self._cond.wait_for(lambda: not self._pending and not self._busy, timeout=timeout_s)
-
-    def _run(self) -> None:
-        while True:
-            with self._cond:
-                self._work.wait_for(lambda: (self._pending and not self._busy) or self._stop)
-                if self._stop:
-                    return
-                epoch = self._pending.popleft()
-                self._busy = True
-                self._cond.notify_all()
-            self._process(epoch)
-            with self._cond:
-                self._busy = False
-                self._cond.notify_all()
-
-    def _process(self, epoch: Epoch) -> None:
-        try:
-            model = self._model
-            if self._wants_chart is not None and not self._wants_chart(epoch):
-                self.stats.uncharted += 1
-                self._on_result(epoch, None, model, time.monotonic())
-                return
-            t_start = time.monotonic()
-            chart = model.epoch_chart(epoch)
-            t_done = time.monotonic()
-            self.stats.processed += 1
-            for values, ms in ((self.stats.latency_ms, (t_done - epoch.t_last_report_monotonic) * 1e3),
-                               (self.stats.compute_ms, (t_done - t_start) * 1e3),
-                               (self.stats.emit_ms, (t_done - epoch.t_emit_monotonic) * 1e3)):
-                values.append(ms)
-                if len(values) > 2 * self.LATENCY_WINDOW:
-                    del values[: len(values) - self.LATENCY_WINDOW]
-            self._on_result(epoch, chart, model, t_done)
-        except Exception as exc:  # one bad epoch must not kill the stream; it is counted and shown in /health
-            self.stats.errors += 1
-            self.stats.last_error = f"{type(exc).__name__}: {exc}"
-
-
-def percentile_ms(values: Sequence[float], q: float) -> float | None:
-    if not values:
-        return None
-    return float(np.percentile(np.asarray(values[-InferenceWorker.LATENCY_WINDOW:]), q))

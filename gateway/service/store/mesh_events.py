@@ -11,8 +11,8 @@ import asyncio
 import logging
 
 from pcc.gateway.contract import MeshEvent
-from pcc.gateway.service.db import Store
 from pcc.gateway.service.health import MeshEventsHealth
+from pcc.gateway.service.store import Store
 
 log = logging.getLogger(__name__)
 

@@ -14,11 +14,11 @@ from dataclasses import dataclass
 import numpy as np
 from sqlalchemy.exc import SQLAlchemyError
 
-from pcc.gateway.service.db import Store
-from pcc.gateway.service.db.store import CalibrationData
 from pcc.gateway.service.errors import InvalidRequest, NotFound, StorageUnavailable
-from pcc.gateway.service.inference import LoadedModel
-from pcc.gateway.service.positions import PositionEstimator, Transform
+from pcc.gateway.service.pipeline.inference import LoadedModel
+from pcc.gateway.service.pipeline.positions import PositionEstimator, Transform
+from pcc.gateway.service.store import Store
+from pcc.gateway.service.store.store import CalibrationData
 from pcc.runtime.affine import CalibrationError, fit_transform
 
 

@@ -25,7 +25,8 @@ from __future__ import annotations
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
-from pcc.gateway.service.mqtt_topics import Topics
+from pcc import __version__
+from pcc.gateway.service.mqtt.topics import Topics
 
 
 @dataclass(frozen=True)
@@ -45,7 +46,7 @@ def zone_component_id(zone_id: int) -> str:
 
 
 def discovery_payload(*, gateway_id: str, topics: Topics, zones: Sequence[ZoneRef], removed_zone_ids: Iterable[int] = (),
-                      sw_version: str = "0.1.0", device_name: str | None = None) -> dict:
+                      sw_version: str = __version__, device_name: str | None = None) -> dict:
     """The device discovery document (publish it retained, as JSON, on `discovery_topic`)."""
     uid = f"pcc_{gateway_id}"
     components: dict[str, dict] = {

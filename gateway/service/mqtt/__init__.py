@@ -1,0 +1,2 @@
+"""MQTT out to a broker and Home Assistant: `publisher` (a bus subscriber), `topics`, `discovery`,
+`settings` ([mqtt])."""

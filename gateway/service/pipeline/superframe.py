@@ -1,0 +1,145 @@
+"""One superframe's path, top to bottom: epoch -> presence -> chart -> position -> zones.
+
+    epoch --RoomMonitor.update--> presence: is anyone there?
+          --LoadedModel.epoch_chart--> chart, only if someone is (an empty room's is not computed)
+          --PositionEstimator--> position: metres once calibrated, smoothing, quality
+          --ZoneTracker--> the zones it is in, and who entered or left one
+          = SuperframeOutput, which the publisher puts on the bus (`pipeline.publisher`)
+
+`SuperframePipeline.process` runs on the superframe worker (inline, or its thread) and does no
+I/O. `swap` changes the model and its transform together, between two superframes.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from collections import deque
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from pcc.gateway.contract import Epoch
+from pcc.gateway.service.events import OccupancyEvent, Position, PositionEvent, ZoneEvent
+from pcc.gateway.service.pipeline.inference import LoadedModel
+from pcc.gateway.service.pipeline.latency import LatencyHistograms
+from pcc.gateway.service.pipeline.positions import PositionEstimator, Transform
+from pcc.gateway.service.pipeline.room_monitor import RoomMonitor
+from pcc.gateway.service.zones.geometry import ZoneTracker
+from pcc.runtime.environment import InputStats
+from pcc.runtime.presence import PresenceState
+
+#: superframes the latency windows of /health keep
+LATENCY_WINDOW = 2000
+ALWAYS_PRESENT = PresenceState(present=True, score=float("nan"), changed=False)
+
+
+@dataclass(frozen=True)
+class SuperframeOutput:
+    position: PositionEvent
+    zone_events: tuple[ZoneEvent, ...]
+    occupancy: OccupancyEvent | None  # presence changed with this superframe (or the last one published)
+
+
+def _window() -> deque[float]:
+    return deque(maxlen=LATENCY_WINDOW)
+
+
+@dataclass
+class ChartStats:
+    processed: int = 0  # charts computed
+    uncharted: int = 0  # nobody there (presence said so): no chart
+    nonfinite_charts: int = 0  # charts with NaN or inf: no position
+    latency_ms: deque[float] = field(default_factory=_window)  # last report -> chart
+    compute_ms: deque[float] = field(default_factory=_window)  # preprocessing + onnxruntime alone
+    emit_ms: deque[float] = field(default_factory=_window)  # epoch released by the ring buffer -> chart
+
+
+class SuperframePipeline:
+    """`process(epoch)` -> `SuperframeOutput` (None for a chart that is not finite).
+
+    Parameters
+    ----------
+    room : presence, the environment score and the chart's empty room, fed every epoch.
+    estimator : chart -> position.
+    zones : the zone tracker the zone service keeps up to date with the zone set.
+    presence_detection : False: everyone is always present (the `presence_detection` setting).
+    """
+
+    def __init__(self, *, room: RoomMonitor, estimator: PositionEstimator, zones: ZoneTracker,
+                 latency: LatencyHistograms, presence_detection: bool = True) -> None:
+        self.room = room
+        self.estimator = estimator
+        self.zones = zones
+        self.latency = latency
+        self.presence_detection = bool(presence_detection)
+        self.model: LoadedModel | None = None
+        self.stats = ChartStats()
+        self._occupancy_change_due = False  # a presence change not yet published
+
+    def swap(self, model: LoadedModel, transform: Transform | None) -> None:
+        """Serve `model` with `transform` from the next superframe on (reference swaps)."""
+        self.model = model
+        self.estimator.set_transform(transform)
+        stats = model.info.input_stats
+        self.room.set_model_room(InputStats.from_info(stats) if stats is not None else None)
+        self.room.chart_background_wanted = model.needs_fp_index
+        self._room_background_to(model)
+
+    # ----- the path ----------------------------------------------------------------------------
+    def process(self, epoch: Epoch) -> SuperframeOutput | None:
+        model = self.model
+        assert model is not None, "no model swapped in"
+        presence = self._presence(epoch)
+        chart = self._chart(model, epoch) if presence.present else None
+        if chart is not None and not np.isfinite(chart).all():
+            self.stats.nonfinite_charts += 1
+            return None
+        self._room_background_to(model)  # from the next superframe on
+        position = self._position(epoch, model, chart, presence)
+        zones, zone_events = self.zones.update(position.t, position.xy)
+        occupancy = OccupancyEvent(position.present, position.t) if self._occupancy_change_due else None
+        self._occupancy_change_due = False
+        return SuperframeOutput(PositionEvent(position, tuple(zones)), tuple(zone_events), occupancy)
+
+    def _presence(self, epoch: Epoch) -> PresenceState:
+        presence = self.room.update(epoch) if self.presence_detection else ALWAYS_PRESENT
+        if presence.changed:  # published with this superframe's position, or the next one published
+            self._occupancy_change_due = True
+        return presence
+
+    def _chart(self, model: LoadedModel, epoch: Epoch) -> np.ndarray:
+        t_start = time.monotonic()
+        chart = model.epoch_chart(epoch)
+        t_done = time.monotonic()
+        s = self.stats
+        s.processed += 1
+        s.latency_ms.append((t_done - epoch.t_last_report_monotonic) * 1e3)
+        s.compute_ms.append((t_done - t_start) * 1e3)
+        s.emit_ms.append((t_done - epoch.t_emit_monotonic) * 1e3)
+        self.latency.inference.observe(t_done - t_start)
+        return chart
+
+    def _position(self, epoch: Epoch, model: LoadedModel, chart: np.ndarray | None, presence: PresenceState) -> Position:
+        if chart is None:
+            self.stats.uncharted += 1
+        n_fresh = model.n_fresh(epoch.link_mask)
+        # no empty room known yet: the statistic measures against nothing, so none is reported
+        score = None if (not self.presence_detection or self.room.detector.learning) else presence.score
+        t_done = time.monotonic()
+        if not presence.present:
+            return self.estimator.absent(
+                seq=epoch.seq, t=epoch.t, n_fresh=n_fresh, degraded=bool(epoch.degraded),
+                t_report_mono=float(epoch.t_last_report_monotonic), t_done_mono=t_done,
+                t_emit_mono=float(epoch.t_emit_monotonic), presence_score=score)
+        position = self.estimator.update(
+            seq=epoch.seq, t=epoch.t, chart=chart, n_fresh=n_fresh, n_links=len(model.info.links),
+            degraded=bool(epoch.degraded), t_report_mono=float(epoch.t_last_report_monotonic), t_done_mono=t_done,
+            t_emit_mono=float(epoch.t_emit_monotonic))
+        return position if score is None else dataclasses.replace(position, presence_score=score)
+
+    def _room_background_to(self, model: LoadedModel) -> None:
+        """Give a complex_residual model the room's empty-room background when it has a newer one."""
+        bg = self.room.chart_background
+        if model.needs_fp_index and bg is not None and bg.background is not None and bg.version != model.background_version:
+            model.use_room_background(bg.background, bg.source, bg.version)
