@@ -1,15 +1,17 @@
-"""Rerun the fast README figures and fail when one moved past its tolerance: `make figures`.
+"""Rerun the fast stated figures and fail when one moved past its tolerance: `make figures`.
 
-Each figure names the README text it checks (a regular expression whose first group is the
-stated number, so a README edited without re-measuring is caught too), the command that measures
-it, and how far the measurement may stray. The tolerances are listed in README.md beside the
-command. Deterministic figures (seeded simulations, the shipped model) get tight tolerances;
-timings on a shared machine get wide ones and only fail on a collapse, not on a busy neighbour.
+Each figure names the document that states it (docs/results.md, where every figure lives with its
+command and commit, or README.md's headline table, which repeats a few) and the table row there
+(a regular expression whose first group is the stated number, so a document edited without
+re-measuring is caught too), the command that measures it, and how far the measurement may stray.
+The tolerances are listed in docs/results.md ("Checked by `make figures`"). Deterministic figures
+(seeded simulations, the shipped model) get tight tolerances; timings on a shared machine get wide
+ones and only fail on a collapse, not on a busy neighbour.
 
     .venv/bin/python bench/check_figures.py [--only NAME ...] [--work DIR]
 
 Prints one line per figure (stated, measured, tolerance, OK/MOVED), then one JSON object; exit
-status 1 when any moved, 2 when the README no longer states one.
+status 1 when any moved, 2 when its document no longer states one.
 """
 
 from __future__ import annotations
@@ -20,27 +22,29 @@ import re
 import subprocess
 import sys
 import tempfile
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from functools import cache
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 README = ROOT / "README.md"
+RESULTS = ROOT / "docs" / "results.md"
 PCC = [sys.executable, "-m", "pcc.cli"]
 
 
 @dataclass(frozen=True)
 class Figure:
     name: str
-    readme: str  # regex; group 1 is the stated number (commas allowed)
+    row: str  # regex anchored to one table row of `doc`; group 1 is the stated number (commas allowed)
     measure: Callable[[Path], float]
     abs_tol: float = 0.0
     rel_tol: float = 0.0
     lower_bound_only: bool = False  # timings: fail only when the measurement falls below stated * (1 - rel_tol)
+    doc: Path = RESULTS  # the document that states it
 
     def stated(self, text: str) -> float | None:
-        m = re.search(self.readme, text)
+        m = re.search(self.row, text)
         return None if m is None else float(m.group(1).replace(",", ""))
 
     def moved(self, stated: float, measured: float) -> bool:
@@ -97,6 +101,14 @@ def _shipped(person: str, seed: int, key: str) -> Callable[[Path], float]:
     return lambda work: float(_evaluate(work, person, seed)[key])
 
 
+HEADLINE = " (README headline)"  # the suffix of a figure README.md repeats from docs/results.md
+
+
+def _headline(metric: str, person: str) -> str:
+    """README.md's headline row for `metric`, both people in one cell ("0.162 / 0.164 m"): `person`'s is group 1."""
+    p1, p2 = (r"([\d.]+)", r"[\d.]+") if person == "P1" else (r"[\d.]+", r"([\d.]+)")
+    return rf"\| {metric}, people never seen in training \(P1 / P2\) \| {p1} / {p2} m \|"
+
 FIGURES = [
     Figure("simulator peak", r"\| peak \(accumulator units\) \| [^|]* \| (\d+) \(",
            _calibration("peak (accumulator units)"), rel_tol=0.02),
@@ -113,22 +125,35 @@ FIGURES = [
            _shipped("P2", 2, "mae_m"), abs_tol=0.01),
     Figure("shipped model CE90, P2", r"\| PCC, shipped `lite` model \([^)]*\) \| P2 \| [\d.]+[^|]*\| ([\d.]+)[ (]",
            _shipped("P2", 2, "ce90_m"), abs_tol=0.02),
+    # README.md's headline table repeats them
+    Figure(f"shipped model MAE, P1{HEADLINE}", _headline("MAE", "P1"), _shipped("P1", 1, "mae_m"), abs_tol=0.01, doc=README),
+    Figure(f"shipped model CE90, P1{HEADLINE}", _headline("CE90", "P1"), _shipped("P1", 1, "ce90_m"), abs_tol=0.02,
+           doc=README),
+    Figure(f"shipped model MAE, P2{HEADLINE}", _headline("MAE", "P2"), _shipped("P2", 2, "mae_m"), abs_tol=0.01, doc=README),
+    Figure(f"shipped model CE90, P2{HEADLINE}", _headline("CE90", "P2"), _shipped("P2", 2, "ce90_m"), abs_tol=0.02,
+           doc=README),
 ]
 
 
-def check(figures: list[Figure], text: str, work: Path) -> tuple[list[dict], int]:
+def read_docs(figures: list[Figure]) -> dict[Path, str]:
+    return {doc: doc.read_text() for doc in {f.doc for f in figures}}
+
+
+def check(figures: list[Figure], texts: Mapping[Path, str], work: Path) -> tuple[list[dict], int]:
+    """Each figure's stated number (from `texts`, document -> its text) against a fresh measurement."""
     rows, status = [], 0
     for fig in figures:
-        stated = fig.stated(text)
+        doc = fig.doc.relative_to(ROOT) if fig.doc.is_relative_to(ROOT) else fig.doc
+        stated = fig.stated(texts[fig.doc])
         if stated is None:
-            rows.append({"figure": fig.name, "status": "NOT IN README"})
+            rows.append({"figure": fig.name, "doc": str(doc), "status": "NOT STATED"})
             status = max(status, 2)
             continue
         measured = fig.measure(work)
         moved = fig.moved(stated, measured)
         tol = f"{'>=' if fig.lower_bound_only else '+-'}{max(fig.abs_tol, fig.rel_tol * abs(stated)):g}"
-        rows.append({"figure": fig.name, "stated": stated, "measured": round(measured, 4), "tolerance": tol,
-                     "status": "MOVED" if moved else "OK"})
+        rows.append({"figure": fig.name, "doc": str(doc), "stated": stated, "measured": round(measured, 4),
+                     "tolerance": tol, "status": "MOVED" if moved else "OK"})
         status = max(status, 1 if moved else 0)
     return rows, status
 
@@ -142,9 +167,9 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory(prefix="pcc-figures-") as tmp:
         work = args.work or Path(tmp)
         work.mkdir(parents=True, exist_ok=True)
-        rows, status = check(figures, README.read_text(), work)
+        rows, status = check(figures, read_docs(figures), work)
     for r in rows:
-        print(f"{r['status']:>13}  {r['figure']}: stated {r.get('stated')}, measured {r.get('measured')}"
+        print(f"{r['status']:>10}  {r['figure']} ({r['doc']}): stated {r.get('stated')}, measured {r.get('measured')}"
               f" ({r.get('tolerance', '')})")
     print(json.dumps({"figures": rows, "moved": sum(r["status"] == "MOVED" for r in rows)}))
     return status

@@ -49,15 +49,15 @@ def test_shipped_model_serves_through_onnxruntime_without_torch():
     assert out.stdout.strip() == "False"
 
 
-def test_shipped_model_meets_the_readme_figures_on_a_fresh_recording(tmp_path):
-    """P1 and P2, one minute each, seeds the README's figures never used, scored by `pcc evaluate`
-    (ONNX, the gateway's preprocessing): within the tolerance README.md writes beside each figure."""
+def test_shipped_model_meets_its_stated_figures_on_a_fresh_recording(tmp_path):
+    """P1 and P2, one minute each, seeds the stated figures never used, scored by `pcc evaluate`
+    (ONNX, the gateway's preprocessing): within the tolerance docs/results.md writes beside each figure."""
     import json
 
-    from tests.readme_figures import shipped_claims
+    from tests.stated_figures import shipped_claims
 
     claims = shipped_claims()
-    assert set(claims) == {"P1", "P2"}, "README.md's results table lost its shipped-model rows"
+    assert set(claims) == {"P1", "P2"}, "docs/results.md's localisation table lost its shipped-model rows"
     for person, seed in (("P1", 41), ("P2", 42)):
         data = tmp_path / f"{person}.h5"
         pcc = [sys.executable, "-m", "pcc.cli"]
@@ -67,6 +67,6 @@ def test_shipped_model_meets_the_readme_figures_on_a_fresh_recording(tmp_path):
                              capture_output=True, text=True, timeout=300)
         got = json.loads(out.stdout.strip().splitlines()[-1])
         c = claims[person]
-        print(person, got["mae_m"], got["ce90_m"], "README:", c)
+        print(person, got["mae_m"], got["ce90_m"], "docs/results.md:", c)
         assert abs(got["mae_m"] - c.mae_m) <= c.mae_tolerance_m, (person, got, c)
         assert abs(got["ce90_m"] - c.ce90_m) <= c.ce90_tolerance_m, (person, got, c)

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from pcc.gateway.service.gateway import find_default_model
-from tests.readme_figures import shipped_claims
+from tests.stated_figures import shipped_claims
 from tests.support.accuracy import read_truth
 from tests.support.browser import browser, click_room, give_token, new_page, screenshot  # noqa: F401
 from tests.support.procs import start_emulator, start_gateway, wait_for_position
@@ -152,7 +152,7 @@ def test_marker_follows_the_true_path(live):
     moved = float(np.linalg.norm(np.ptp(truth_at(truth, s[:, 0]), axis=0)))
     print(f"\nmarker vs truth: {len(s)} samples, median {np.median(err):.3f} m, p90 {np.percentile(err, 90):.3f} m, "
           f"walked {moved:.2f} m")
-    # against what README.md claims for this person (P1, not in the training walk; the training
+    # against what docs/results.md states for this person (P1, not in the training walk; the training
     # transform, not calibrated on this walk): 5 s of walk is a small sample of the room, hence
     # the factors. Not the model's own validation figures: those are the training person's.
     claim = shipped_claims()["P1"]

@@ -138,9 +138,9 @@ def test_streamed_mae_after_live_calibration_matches_offline_evaluation(e2e):
     # worse by more than 0.1 m); bench/test_api_accuracy.py checks |live - offline| <= 0.1 m on
     # 30 s + 30 s and a 1-minute recording.
     assert live["live"]["mae_m"] <= offline["mae_m"] + 0.1, (live, offline)
-    # and the figure README.md claims for P1, within the tolerance written beside it (one-sided:
+    # and the figure docs/results.md states for P1, within the tolerance written beside it (one-sided:
     # calibrating on the test person itself may beat the shipped transform)
-    from tests.readme_figures import shipped_claims
+    from tests.stated_figures import shipped_claims
 
     claim = shipped_claims()["P1"]
     assert live["live"]["mae_m"] <= claim.mae_m + claim.mae_tolerance_m, (live, claim)
