@@ -52,7 +52,7 @@ bench: $(VENV)/.stamp-dev
 docker-test: $(VENV)/.stamp-run
 	$(BIN)/python docker/test.py
 
-# The fast README figures rerun; fails when one moved past its tolerance (bench/check_figures.py).
+# The fast stated figures (README, docs/results.md) rerun; fails when one moved past its tolerance (bench/check_figures.py).
 figures: $(VENV)/.stamp-dev
 	$(BIN)/python bench/check_figures.py
 
@@ -62,7 +62,7 @@ lint: $(VENV)/.stamp-dev
 model: $(VENV)/.stamp-dev
 	bash models/make_model.sh
 
-# The paper's experiments and ours (README: "Experiments"): each one resumes from its cache in
+# The paper's experiments and ours (docs/results.md, "Experiments"): each one resumes from its cache in
 # EXPERIMENTS_OUT; a failing one (environment without simulator sessions) does not stop the others.
 # ablation and pdr train only models of their own once windows has made the shared recordings and
 # the standard models, so they then run side by side (one core each, logs in EXPERIMENTS_OUT).

@@ -8,7 +8,7 @@ intervals taken from the emulator's truth (the true mean position over 0.2 s and
 the gateway averages its own chart over the same frames); then PCC_BENCH_STREAM_S seconds
 (default 30) of positions from /ws are scored against the truth. `pcc evaluate` scores the same
 model on a simulated recording of P1 (with the model's own transform). Pass: the two MAEs agree
-within 0.1 m. Runs with and without the Kalman smoothing (the README compares them).
+within 0.1 m. Runs with and without the Kalman smoothing (docs/results.md compares them).
 PCC_TEST_MODEL=DIR uses another model directory.
 """
 

@@ -3,7 +3,7 @@ the cores, and a million coverage-guided atheris runs.
 
 `PCC_FUZZ_RUNS` sets the mutation fuzzer's count (default 10,000,000), `PCC_FUZZ_ATHERIS_RUNS`
 atheris' (default 1,000,000: its instrumented target runs about 1,600 inputs/s on one core here,
-so ten million would take close to two hours; see README.md).
+so ten million would take close to two hours; see docs/results.md).
 """
 
 from __future__ import annotations

@@ -131,7 +131,7 @@ class PulseComponent(_Model):
 
 
 class Radio(_Model):
-    """The DW1000 receiver chain and its impairments (DW1000 User Manual; calibrated, see README)."""
+    """The DW1000 receiver chain and its impairments (DW1000 User Manual; calibrated: simulator/README.md)."""
 
     carrier_hz: float = 4_492.8e6
     bandwidth_hz: float = 499.2e6
@@ -310,7 +310,7 @@ class Body(_Model):
 
 
 class PdrErrors(_Model):
-    """Foot-mounted ZUPT PDR errors (see README for the studies behind the values)."""
+    """Foot-mounted ZUPT PDR errors (simulator/README.md gives the studies behind the values)."""
 
     scale_error_range: tuple[float, float] = (0.01, 0.03)
     heading_drift_dpm_sigma: float = 3.0

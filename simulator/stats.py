@@ -1,4 +1,4 @@
-"""Figures the README quotes: how weak the passive signal is, how fast the simulator runs.
+"""Figures docs/results.md quotes: how weak the passive signal is, how fast the simulator runs.
 
     python -m pcc.simulator.stats passive [--seconds 60] [--seed 0]   # per person, both energies
     python -m pcc.simulator.stats pdr [--minutes 5] [--seed 0]        # foot-PDR errors over 10 s

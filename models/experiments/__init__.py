@@ -1,4 +1,4 @@
-"""`pcc experiment NAME`: the paper's experiments and ours, each from one command (README: "Experiments").
+"""`pcc experiment NAME`: the paper's experiments and ours, each from one command (docs/results.md: "Experiments").
 
 One module per experiment (`windows`, `ablation`, `references`, `pdr`, `environment`,
 `smoothing`), each with `run(workspace, ...) -> summary`; `runner` holds what they share (the

@@ -21,7 +21,7 @@ from pcc.models.experiments import NAMES
 @click.argument("name", type=click.Choice(NAMES), metavar="NAME")
 @click.option("--out", "out", required=True, type=click.Path(file_okay=False, path_type=Path),
               help="folder for the tables, plots and the cache")
-@click.option("--quick", is_flag=True, help="less data and fewer epochs (README: under an hour on two cores)")
+@click.option("--quick", is_flag=True, help="less data and fewer epochs (docs/results.md: under an hour on two cores)")
 @click.option("--device", type=click.Choice(["cpu", "cuda"]), default="cpu", show_default=True,
               help="cuda trains the paper's network (and, without --quick, on the paper's protocol)")
 @click.option("--quiet", is_flag=True, help="no progress bars")

@@ -82,7 +82,7 @@ class Recipe:
 
 
 def recipe_for(quick: bool, device: str) -> Recipe:
-    """`--quick` and `--device` -> the recipe (README: "Experiments" gives each one's time).
+    """`--quick` and `--device` -> the recipe (docs/results.md "Experiments" gives each one's time).
 
     CPU trains `lite` (about 150 times faster than `paper` here); a GPU trains the paper's network,
     and without `--quick` on the paper's protocol exactly.
@@ -100,7 +100,7 @@ def recipe_for(quick: bool, device: str) -> Recipe:
 
 @dataclass
 class Table:
-    """One result table: written as Markdown (for the README) and JSON (for scripts)."""
+    """One result table: written as Markdown (for docs/experiments/) and JSON (for scripts)."""
 
     title: str
     columns: list[str]

@@ -52,7 +52,7 @@ def test_real_first_path_power_and_rxpacc_normalisation():
         assert np.allclose(p, p_norm, atol=0.2 if name in LOS else 1.0)  # CSV magnitudes vs registers
         np.testing.assert_allclose(norm * n[:, None], cir, rtol=1e-5)
         powers[name] = float(np.median(p))
-        # peak over STD_NOISE: the README's 40-50 dB on line of sight
+        # peak over STD_NOISE: 40-50 dB on line of sight, as the real captures' README says (shared/real-dw1000/README.md)
         snr_db = 20 * np.log10(cir.max(axis=1) / num["STD_NOISE"])
         if name in LOS:
             assert 38 < np.median(snr_db) < 52

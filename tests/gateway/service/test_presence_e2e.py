@@ -4,7 +4,7 @@
 
 The shipped chart subtracts the room's empty room (complex_residual): with the training day's
 it is lost on another day (about 2 m); with this room's, captured or learnt by the gateway while
-the room is empty, it holds there (README: at most 0.35 m on unseen days)."""
+the room is empty, it holds there (docs/results.md: at most 0.35 m on unseen days)."""
 
 from __future__ import annotations
 
