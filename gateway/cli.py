@@ -74,11 +74,10 @@ class _QuietServer:
 def run_gateway(settings, config_path: Path | None = None, node_urls: str | None = None, *,
                 banner: str | None = None, mqtt=None) -> None:
     """Build the mesh, start the gateway, serve HTTP until SIGINT/SIGTERM."""
-    import uvicorn
-
     from pcc.gateway.acquisition.settings import load_mesh_config
     from pcc.gateway.api.access import access_policy
     from pcc.gateway.api.app import create_app, listen_socket
+    from pcc.gateway.api.server import descriptor_budget, quiet_accept_errors, server_config
     from pcc.gateway.contract import MeshSpec
     from pcc.gateway.service.gateway import Gateway
 
@@ -95,6 +94,7 @@ def run_gateway(settings, config_path: Path | None = None, node_urls: str | None
         mesh_config = load_mesh_config(config_path, **overrides)
         mesh = MeshSpec.from_config(mesh_config)
         access_policy(settings)  # refuse an exposed gateway without tokens before anything starts
+        max_connections = descriptor_budget(settings.max_connections)  # below the descriptor limit
         sock = listen_socket(settings.host, settings.port, send_buffer_bytes=settings.send_buffer_bytes)
 
         def source_factory(sink):
@@ -112,10 +112,10 @@ def run_gateway(settings, config_path: Path | None = None, node_urls: str | None
             try:
                 app = create_app(settings, gateway=gateway)
                 app.state.gateway = gateway  # started here, so uvicorn runs no lifespan of its own
-                config = uvicorn.Config(app, log_level="warning", lifespan="off", timeout_graceful_shutdown=3,
-                                        ssl_certfile=settings.ssl_certfile, ssl_keyfile=settings.ssl_keyfile)
+                config = server_config(app, settings, max_connections=max_connections, lifespan="off")
                 server = _QuietServer(config)
                 loop = asyncio.get_running_loop()
+                quiet_accept_errors(loop)
                 for sig in (signal.SIGINT, signal.SIGTERM):  # stop serving, then stop the gateway
                     with contextlib.suppress(NotImplementedError, RuntimeError):
                         loop.add_signal_handler(sig, server.handle_exit, sig, None)

@@ -13,14 +13,17 @@ import socket
 from fastapi import FastAPI
 from fastapi.middleware.cors import CORSMiddleware
 from fastapi.staticfiles import StaticFiles
+from fastapi_offline import FastAPIOffline
 from prometheus_client import CollectorRegistry
 
 from pcc import __version__
 from pcc.gateway.api import calibration, dashboard, health, model, occupancy, position, ws, zones
 from pcc.gateway.api.access import AccessMiddleware, access_policy
+from pcc.gateway.api.browser import BrowserGuard, HostRule
 from pcc.gateway.api.errors import install_error_handlers
-from pcc.gateway.api.limits import BodySizeLimit
+from pcc.gateway.api.limits import BodySizeLimit, ClientSlots
 from pcc.gateway.api.metrics import GatewayCollector
+from pcc.gateway.api.refusals import Refusals
 from pcc.gateway.contract import MeshSpec
 from pcc.gateway.service.gateway import Gateway
 from pcc.gateway.service.settings import ServeSettings
@@ -53,9 +56,14 @@ def create_app(settings: ServeSettings, mesh: MeshSpec | None = None, *, gateway
             if own:
                 await gw.stop()
 
-    app = FastAPI(title="pcc-gateway", version=__version__, description=API_DESCRIPTION, lifespan=lifespan)
+    # the API description's page from files shipped with fastapi-offline, not from a CDN: a script
+    # fetched from elsewhere would run with this origin's rights (positions, the tab's token)
+    app = FastAPIOffline(title="pcc-gateway", version=__version__, description=API_DESCRIPTION, lifespan=lifespan)
     app.state.settings = settings
     app.state.gateway = None
+    refusals = Refusals()
+    app.state.refusals = refusals
+    app.state.client_slots = ClientSlots({"ws": settings.ws_max_clients, "sse": settings.sse_max_clients}, refusals)
     registry = CollectorRegistry(auto_describe=True)
     registry.register(GatewayCollector(app))
     app.state.metrics_registry = registry
@@ -64,10 +72,13 @@ def create_app(settings: ServeSettings, mesh: MeshSpec | None = None, *, gateway
     install_error_handlers(app)
     _document_websocket_messages(app)
     app.mount("/static", StaticFiles(directory=dashboard.STATIC_DIR), name="static")
-    app.add_middleware(BodySizeLimit, max_bytes=settings.max_body_bytes)
+    app.add_middleware(BodySizeLimit, max_bytes=settings.max_body_bytes, refusals=refusals)
     policy = access_policy(settings)
     app.state.access = policy
-    app.add_middleware(AccessMiddleware, policy=policy)
+    app.add_middleware(AccessMiddleware, policy=policy, refusals=refusals)
+    # before the tokens: a cross-site request is refused whether or not it carries one
+    app.add_middleware(BrowserGuard, hosts=HostRule.of(settings.allowed_hosts, settings.host),
+                       origins=list(settings.cors_origins), refusals=refusals)
     if settings.cors_origins:  # outermost: a preflight carries no token; closed (no CORS headers) by default
         app.add_middleware(CORSMiddleware, allow_origins=list(settings.cors_origins), allow_credentials=False,
                            allow_methods=["GET", "POST", "PUT", "DELETE"], allow_headers=["Authorization", "Content-Type"])

@@ -7,6 +7,7 @@ from fastapi.responses import Response
 from prometheus_client import CONTENT_TYPE_LATEST, generate_latest
 
 from pcc.gateway.api.deps import GatewayDep
+from pcc.gateway.api.refusals import refusals_of
 from pcc.gateway.api.schemas import MeshOut
 from pcc.gateway.service.health import GatewayHealth
 
@@ -14,10 +15,10 @@ router = APIRouter(tags=["health"])
 
 
 @router.get("/health", response_model=GatewayHealth)
-async def health(gateway: GatewayDep) -> GatewayHealth:
+async def health(request: Request, gateway: GatewayDep) -> GatewayHealth:
     """Nodes (connected, last seen, frame counts, CRC errors), links (reports/s, missing),
-    superframe rate, inference latency, the model in use."""
-    return gateway.health()
+    superframe rate, inference latency, the model in use; what was refused (`refused`)."""
+    return gateway.health().model_copy(update={"refused": refusals_of(request.app).health()})
 
 
 @router.get("/metrics", response_class=Response, responses={200: {"content": {"text/plain": {}}}})

@@ -1,8 +1,16 @@
-"""Request size limit as plain ASGI middleware: refuse before the body is read into memory."""
+"""What one client may make the gateway hold: a request body (ASGI middleware, refused before it
+is read into memory) and a place among the stream subscribers (`ClientSlots`)."""
 
 from __future__ import annotations
 
 import json
+from collections import Counter
+
+from pcc.gateway.api.refusals import Refusals
+
+# a subscriber cap's refusal says where fan-out to many clients belongs (a WebSocket close reason
+# is at most 123 bytes)
+FANOUT_HINT = "subscribe over MQTT for broker-scale fan-out"
 
 
 class _TooLarge(Exception):
@@ -12,9 +20,10 @@ class _TooLarge(Exception):
 class BodySizeLimit:
     """413 for a request whose declared or actual body exceeds `max_bytes`."""
 
-    def __init__(self, app, max_bytes: int) -> None:
+    def __init__(self, app, max_bytes: int, refusals: Refusals | None = None) -> None:
         self.app = app
         self.max_bytes = int(max_bytes)
+        self.refusals = refusals
 
     async def __call__(self, scope, receive, send):
         if scope["type"] != "http":
@@ -57,9 +66,37 @@ class BodySizeLimit:
         except _TooLarge:
             pass
 
-    @staticmethod
-    async def _reply(send, status: int, detail: str) -> None:
+    async def _reply(self, send, status: int, detail: str) -> None:
+        if self.refusals is not None and status == 413:
+            self.refusals.request("body_too_large", f"413: {detail}")
         body = json.dumps({"detail": detail}).encode()
         await send({"type": "http.response.start", "status": status,
                     "headers": [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode())]})
         await send({"type": "http.response.body", "body": body})
+
+
+class ClientSlots:
+    """At most `caps[kind]` streams of each kind ("ws", "sse") at once; refusals are counted.
+
+    On the event loop only: `take` and `release` are synchronous, so checking and taking a slot
+    cannot interleave with another client's.
+    """
+
+    def __init__(self, caps: dict[str, int], refusals: Refusals) -> None:
+        self.caps = dict(caps)
+        self.used: Counter[str] = Counter()
+        self.refusals = refusals
+
+    def take(self, kind: str) -> str | None:
+        """None when a slot was taken (release it later), else the refusal's text."""
+        cap = self.caps[kind]
+        if self.used[kind] >= cap:
+            what = {"ws": "WebSocket clients", "sse": "SSE streams"}[kind]
+            reason = f"{cap} {what} at most; {FANOUT_HINT}"
+            self.refusals.subscriber(kind, f"refusing a subscriber: {reason}")
+            return reason
+        self.used[kind] += 1
+        return None
+
+    def release(self, kind: str) -> None:
+        self.used[kind] = max(0, self.used[kind] - 1)

@@ -49,6 +49,9 @@ class GatewayCollector(Collector):
             yield counter("pcc_auth_failures", "requests with a wrong token", access.attempts.total)
             yield counter("pcc_auth_rate_limited", "requests refused (429) after too many wrong tokens",
                           access.attempts.rejected_total)
+            yield counter("pcc_auth_rate_limited_global", "of those, refused by the global budget (all addresses)",
+                          access.attempts.rejected_global)
+        yield from refusal_metrics(self.app.state.refusals.health())
         if gateway.models is not None:
             yield counter("pcc_model_swaps", "models hot-swapped in", gateway.models.swaps)
             yield counter("pcc_model_refusals", "models refused at load", gateway.models.refusals)
@@ -74,3 +77,23 @@ class GatewayCollector(Collector):
             yield gauge("pcc_superframe_rate_hz", "epochs released per second", h.superframe.rate_hz)
             yield counter("pcc_superframes_degraded", "degraded epochs", h.superframe.degraded)
             yield counter("pcc_reports", "CIR reports received", h.superframe.reports)
+
+
+def refusal_metrics(r):
+    """`RefusalsHealth` as counters: connections, subscribers by kind, requests by reason."""
+    c = CounterMetricFamily("pcc_connections_refused", "connections answered 503 at once: max_connections were open")
+    c.add_metric([], float(r.connections))
+    yield c
+    c = CounterMetricFamily("pcc_connections_idle_closed", "connections closed for sending nothing within request_timeout_s")
+    c.add_metric([], float(r.idle_closed))
+    yield c
+    subs = CounterMetricFamily("pcc_subscribers_refused", "stream clients past ws_max_clients / sse_max_clients",
+                               labels=["kind"])
+    for kind, value in r.subscribers.items():
+        subs.add_metric([kind], float(value))
+    yield subs
+    reqs = CounterMetricFamily("pcc_requests_rejected", "requests refused before a route, by reason "
+                               "(docs/security.md)", labels=["reason"])
+    for reason, value in r.requests.items():
+        reqs.add_metric([reason], float(value))
+    yield reqs

@@ -6,14 +6,16 @@ from __future__ import annotations
 import asyncio
 import time
 
-from fastapi import APIRouter, Query, Request
+from fastapi import APIRouter, HTTPException, Query, Request
 from fastapi.responses import Response, StreamingResponse
+from starlette.background import BackgroundTask
 
 from pcc.gateway.api.deps import GatewayDep
+from pcc.gateway.api.limits import ClientSlots
 from pcc.gateway.api.schemas import ErrorOut, LoggedPosition, PositionLogOut, PositionOut
+from pcc.gateway.service.bus import Subscription
 from pcc.gateway.service.errors import InvalidRequest, NotReady
 from pcc.gateway.service.events import STREAM_TOPICS
-from pcc.gateway.service.gateway import Gateway
 
 router = APIRouter(tags=["position"])
 
@@ -30,12 +32,25 @@ def _wants_sse(request: Request) -> bool:
     responses={
         200: {"content": {"text/event-stream": {"schema": {"type": "string"}}},
               "description": "the latest position; with `Accept: text/event-stream`, one SSE event per superframe"},
-        503: {"model": ErrorOut, "description": "no position yet"},
+        503: {"model": ErrorOut, "description": "no position yet; or, for SSE, sse_max_clients streams are open"},
     },
 )
 async def get_position(request: Request, gateway: GatewayDep) -> Response:
     if _wants_sse(request):
-        return StreamingResponse(_sse(gateway), media_type="text/event-stream",
+        slots: ClientSlots = request.app.state.client_slots
+        refused = slots.take("sse")
+        if refused is not None:
+            raise HTTPException(503, refused, headers={"Retry-After": "10"})
+        # the subscription and the slot are taken here, with the check, and given back by the
+        # stream when it ends, or by the background task when the stream never started
+        sub = gateway.bus.subscribe(STREAM_TOPICS, label="sse")
+
+        def release() -> None:
+            if not sub.closed:
+                gateway.bus.unsubscribe(sub)
+                slots.release("sse")
+
+        return StreamingResponse(_sse(sub, release), media_type="text/event-stream", background=BackgroundTask(release),
                                  headers={"Cache-Control": "no-cache", "X-Accel-Buffering": "no"})
     latest = gateway.latest
     if latest is None:
@@ -62,10 +77,9 @@ async def logged_positions(
         LoggedPosition(t=r.t, x=r.x, y=r.y, calibrated=r.calibrated, quality=r.quality) for r in rows])
 
 
-async def _sse(gateway: Gateway):
+async def _sse(sub: Subscription, release):
     """One `data:` event per superframe position, zone event and occupancy change; a comment every 15 s keeps
     proxies from closing it."""
-    sub = gateway.bus.subscribe(STREAM_TOPICS, label="sse")
     try:
         yield "retry: 1000\n\n"
         while True:
@@ -77,4 +91,4 @@ async def _sse(gateway: Gateway):
                 continue
             yield f"data: {event.json}\n\n"
     finally:
-        gateway.bus.unsubscribe(sub)
+        release()

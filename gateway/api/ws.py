@@ -1,7 +1,9 @@
 """`WS /ws`: every position, zone events and a health message at least once a second, as JSON text.
 
 Each connection reads from its own bounded queue (`pcc.gateway.service.bus`): when this client is slow its
-oldest messages are dropped; the pipeline and the other clients never wait for it.
+oldest messages are dropped; the pipeline and the other clients never wait for it. At most
+`ws_max_clients` at once (counted from the handshake, the auth wait included): the next one is
+closed with 1013 and a reason that points at MQTT.
 """
 
 from __future__ import annotations
@@ -12,16 +14,34 @@ import contextlib
 from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 
 from pcc.gateway.api.access import websocket_first_message_auth
+from pcc.gateway.api.limits import ClientSlots
 from pcc.gateway.service.events import CLIENT_TOPICS, Topic
 
 router = APIRouter(tags=["position"])
 
 
+TRY_AGAIN_LATER = 1013
+
+
 @router.websocket("/ws")
 async def ws(websocket: WebSocket) -> None:
-    gateway = getattr(websocket.app.state, "gateway", None)
+    slots: ClientSlots = websocket.app.state.client_slots
     await websocket.accept()
-    if not await websocket_first_message_auth(websocket, websocket.app.state.access):
+    refused = slots.take("ws")
+    if refused is not None:
+        await websocket.close(code=TRY_AGAIN_LATER, reason=refused)
+        return
+    try:
+        await _serve(websocket)
+    finally:
+        slots.release("ws")
+
+
+async def _serve(websocket: WebSocket) -> None:
+    gateway = getattr(websocket.app.state, "gateway", None)
+    if not await websocket_first_message_auth(websocket, websocket.app.state.access,
+                                              timeout_s=websocket.app.state.settings.ws_auth_timeout_s,
+                                              refusals=websocket.app.state.refusals):
         return
     if gateway is None or not gateway.running:
         await websocket.close(code=1013, reason="the gateway is starting or stopping")

@@ -139,6 +139,15 @@ class EnvironmentChange(BaseModel):
     message: str | None
 
 
+class RefusalsHealth(BaseModel):
+    """`GET /health` `refused` (filled by the API, pcc.gateway.api.refusals): connections, subscribers and requests the gateway turned away."""
+
+    connections: int = Field(description="connections closed with 503 at once: max_connections were open")
+    idle_closed: int = Field(description="connections closed for sending nothing within request_timeout_s")
+    subscribers: dict[str, int] = Field(description="WebSocket (close 1013) and SSE (503) clients past their caps")
+    requests: dict[str, int] = Field(description="requests refused, by reason (docs/security.md)")
+
+
 class GatewayHealth(BaseModel):
     """`GET /health`."""
 
@@ -158,6 +167,7 @@ class GatewayHealth(BaseModel):
     mqtt: MqttHealth | None = Field(None, description="null without --mqtt-url")
     occupancy: OccupancyHealth
     environment_change: EnvironmentChange
+    refused: RefusalsHealth | None = Field(None, description="what the HTTP side turned away (GET /health only)")
 
 
 class HealthMessage(GatewayHealth):

@@ -34,7 +34,29 @@ class ServeSettings(BaseSettings):
     ssl_keyfile: Path | None = Field(None, description="TLS private key (PEM), with ssl_certfile")
     cors_origins: list[str] = Field(default_factory=list, description="origins allowed by CORS; empty: none (closed)")
     auth_max_failures: int = Field(10, ge=1, description="wrong tokens per client address within auth_window_s before 429")
+    auth_max_failures_global: int = Field(100, ge=1, description="wrong tokens from all addresses together within "
+                                          "auth_window_s before every address that has not shown a right token "
+                                          "within the last hour gets 429 (docs/security.md)")
     auth_window_s: float = Field(60.0, gt=0)
+    allowed_hosts: list[str] = Field(default_factory=list, description="Host names (beyond loopback names, IP "
+                                     "literals and this machine's name) a browser may reach the gateway by; "
+                                     "'*.example' for sub-domains, '*' for any: a DNS rebinding guard")
+
+    max_connections: int = Field(512, ge=16, le=1_000_000, description="open connections before new ones get 503 "
+                                 "at once (lowered to fit the descriptor limit, less 128 for the gateway's own)")
+    max_header_bytes: int = Field(16 * 1024, ge=1024, le=1024 * 1024, description="request line and headers "
+                                  "above this get 431 before the rest is read")
+    max_headers: int = Field(100, ge=8, le=10_000, description="header fields above this get 431")
+    request_timeout_s: float = Field(10.0, gt=0, le=600, description="a request's headers and body must arrive "
+                                     "within this of the connection waiting for it (408; slowloris)")
+    idle_timeout_s: float = Field(5.0, gt=0, le=3600, description="a kept-alive connection idle this long is closed")
+    ws_max_message_bytes: int = Field(4096, ge=256, le=16 * 1024 * 1024, description="a WebSocket message from a "
+                                      "client above this closes it (1009): clients send one auth message")
+    ws_auth_timeout_s: float = Field(5.0, gt=0, le=60, description="a /ws client without a header token must send "
+                                     "its auth message within this (else close 1008)")
+    ws_max_clients: int = Field(128, ge=0, le=100_000, description="WebSocket clients at once; past it close 1013 "
+                                "(MQTT is for broker-scale fan-out)")
+    sse_max_clients: int = Field(32, ge=0, le=100_000, description="SSE streams at once; past it 503")
     simulate: bool = False
     simulate_person: str = "P1"
     simulate_scenario: str = "office"
@@ -57,6 +79,8 @@ class ServeSettings(BaseSettings):
     send_buffer_bytes: int = Field(65536, ge=0, description="kernel send buffer per client (0: autotuning up to 4 MB)")
     max_body_bytes: int = Field(64 * 1024, ge=1024, description="request bodies above this get 413")
     max_calibration_points: int = Field(1000, ge=3)
+    calibration_max_condition: float = Field(100.0, gt=1, description="largest condition number of a fitted "
+                                             "transform's linear part (ratio of its two scales); above it 422")
 
     presence_detection: bool = Field(True, description="occupancy from the CIRs; off: always present (x, y never null)")
     keep_background: bool = Field(True, description="keep the empty-room background in <data_dir>/empty_room.npz")

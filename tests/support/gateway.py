@@ -127,11 +127,13 @@ class LiveServer:
 
     def start(self, timeout_s: float = 30.0) -> LiveServer:
         settings = self.app.state.settings
-        config = uvicorn.Config(self.app, host=settings.host, port=0, log_level="warning", lifespan="on",
-                                ws_max_queue=32, timeout_graceful_shutdown=2,
-                                ssl_certfile=settings.ssl_certfile, ssl_keyfile=settings.ssl_keyfile)
-        self.server = uvicorn.Server(config)
         from pcc.gateway.api.app import listen_socket
+        from pcc.gateway.api.server import server_config
+
+        # the gateway's own server configuration (its limits), as `pcc serve` runs it
+        config = server_config(self.app, settings, host=settings.host, port=0, lifespan="on",
+                               timeout_graceful_shutdown=2)
+        self.server = uvicorn.Server(config)
 
         sock = listen_socket(settings.host, self.port, send_buffer_bytes=settings.send_buffer_bytes)
         self.thread = threading.Thread(target=self.server.run, kwargs={"sockets": [sock]}, daemon=True)

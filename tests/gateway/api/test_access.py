@@ -67,7 +67,7 @@ def test_loopback_reads_are_open_and_changes_need_the_api_token(make_server, mod
     assert _get(server, "/health").status_code == 200
     assert _get(server, "/position").status_code == 503  # open, nothing yet
     assert _post_cal(server).status_code == 401
-    assert _post_cal(server, READ).status_code == 401  # the read token cannot change things
+    assert _post_cal(server, READ).status_code == 403  # the read token cannot change things (not a guess)
     assert _post_cal(server, API).status_code == 422  # let in; too few points
 
 
@@ -86,7 +86,7 @@ def test_beyond_loopback_every_read_needs_a_token_except_metrics(exposed):
     metrics = _get(exposed, "/metrics")
     assert metrics.status_code == 200 and "pcc_auth_failures_total 4.0" in metrics.text
     assert _get(exposed, "/").status_code == 200  # the page holds no data; it asks for a token
-    assert _post_cal(exposed, READ).status_code == 401 and _post_cal(exposed, API).status_code == 422
+    assert _post_cal(exposed, READ).status_code == 403 and _post_cal(exposed, API).status_code == 422
 
 
 def test_a_token_in_the_url_is_refused_never_used(exposed):
