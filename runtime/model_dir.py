@@ -23,6 +23,10 @@ from pcc.errors import UserError
 MODEL_FORMAT_VERSION = 1
 MODEL_JSON = "model.json"
 MODEL_ONNX = "model.onnx"
+# a model.json holds the preprocessing constants and the training record: ~100 KB for 14 links
+# (a complex_residual background and input statistics included); far more is not one, and is
+# refused before it is read into memory
+MAX_MODEL_JSON_BYTES = 16 * 1024 * 1024
 
 
 class ModelDirError(UserError):
@@ -200,16 +204,23 @@ def load_model_dir(path: str | Path) -> ModelDir:
     json_path = path / MODEL_JSON
     if not json_path.is_file():
         raise ModelDirError(f"model directory {path} has no {MODEL_JSON}")
+    size = json_path.stat().st_size
+    if size > MAX_MODEL_JSON_BYTES:
+        raise ModelDirError(f"{json_path} is {size} bytes, more than a model.json holds ({MAX_MODEL_JSON_BYTES}): refused unread")
     try:
         raw = json.loads(json_path.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise ModelDirError(f"cannot read {json_path}: {exc}") from exc
+    except RecursionError:
+        raise ModelDirError(f"{json_path} is nested too deeply to be a model.json") from None
+    except (OSError, ValueError) as exc:  # JSONDecodeError, UnicodeDecodeError, an int of 5000 digits
+        raise ModelDirError(f"cannot read {json_path}: {str(exc)[:300]}") from exc
+    if not isinstance(raw, dict):
+        raise ModelDirError(f"{json_path} is invalid at (top level): a JSON object is expected, not {type(raw).__name__}")
     try:
         info = ModelInfo.model_validate(raw)
     except ValidationError as exc:
         first = exc.errors()[0]
-        where = ".".join(str(p) for p in first["loc"]) or "(top level)"
-        raise ModelDirError(f"{json_path} is invalid at {where}: {first['msg']} ({exc.error_count()} error(s))") from exc
+        where = ".".join(str(p) for p in first["loc"])[:200] or "(top level)"
+        raise ModelDirError(f"{json_path} is invalid at {where}: {first['msg'][:300]} ({exc.error_count()} error(s))") from exc
     model_dir = ModelDir(path=path, info=info)
     if not model_dir.onnx_path.is_file():
         raise ModelDirError(f"model directory {path} has no {info.onnx_file}")

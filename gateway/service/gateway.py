@@ -139,7 +139,10 @@ class Gateway:
             if url.startswith("sqlite:///") and not s.db_url:
                 s.data_dir.mkdir(parents=True, exist_ok=True)
             self.store = await asyncio.to_thread(Store, url)
-        self.calibrator = Calibrator(self.store, self.estimator, lambda: self.model.sha256)
+        floor = self.room_plan.floor
+        self.calibrator = Calibrator(self.store, self.estimator, lambda: self.model.sha256,
+                                     room=tuple(floor.bounds) if floor is not None and not floor.is_empty else None,
+                                     max_condition=s.calibration_max_condition)
         self.position_log = PositionLog(self.store, enabled=s.position_log, flush_s=s.position_log_flush_s,
                                         rule=RetentionRule(full_rate_s=s.position_log_full_rate_s,
                                                            downsample_s=s.position_log_downsample_s,

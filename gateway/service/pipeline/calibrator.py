@@ -7,7 +7,6 @@ chart positions (`ChartHistory`). Nothing is applied that was not stored: a rest
 from __future__ import annotations
 
 import asyncio
-import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -15,6 +14,7 @@ import numpy as np
 from sqlalchemy.exc import SQLAlchemyError
 
 from pcc.gateway.service.errors import InvalidRequest, NotFound, StorageUnavailable
+from pcc.gateway.service.pipeline.calibration_checks import Box, check_fit, check_points
 from pcc.gateway.service.pipeline.inference import LoadedModel
 from pcc.gateway.service.pipeline.positions import PositionEstimator, Transform
 from pcc.gateway.service.store import Store
@@ -34,10 +34,13 @@ class CalibrationPoint:
 class Calibrator:
     """Fits, stores and applies the transform; picks the right one when a model comes in."""
 
-    def __init__(self, store: Store, estimator: PositionEstimator, model_sha256: Callable[[], str]) -> None:
+    def __init__(self, store: Store, estimator: PositionEstimator, model_sha256: Callable[[], str], *,
+                 room: Box | None = None, max_condition: float = 100.0) -> None:
         self.store = store
         self.estimator = estimator
         self._model_sha256 = model_sha256
+        self.room = room  # the floor's bounding box, metres (RoomPlan): what a transform is judged against
+        self.max_condition = float(max_condition)
         self.active: CalibrationData | None = None
 
     def transform_for(self, model: LoadedModel) -> Transform | None:
@@ -68,13 +71,13 @@ class Calibrator:
             chart[i] = uv
             xy[i] = (p.x, p.y)
             stored_points.append(entry)
-        _check_spread(chart, kind)
         try:
+            check_points(chart, xy, kind, self.room)
             fit = fit_transform(chart, xy, kind)
+            check_fit(fit, max_condition=self.max_condition, room=self.room,
+                      seen_chart=self.estimator.history.points())
         except CalibrationError as exc:
             raise InvalidRequest(str(exc)) from exc
-        if not (np.isfinite(fit.matrix).all() and math.isfinite(fit.rmse_m)):
-            raise InvalidRequest("the fit produced a non-finite transform; the reference points are degenerate")
         for entry, r in zip(stored_points, fit.residuals_m, strict=True):
             entry["residual_m"] = float(r)
         try:
@@ -129,19 +132,3 @@ class Calibrator:
         return uv, {"x": p.x, "y": p.y, "chart": [float(uv[0]), float(uv[1])], "t_start": p.t_start,
                     "t_end": p.t_end, "n_frames": n}
 
-
-def _check_spread(chart: np.ndarray, kind: str) -> None:
-    """Refuse chart points whose spread is negligible next to the coordinates themselves.
-
-    `pcc.runtime.affine` judges degeneracy relative to the points' own spread, so three points that
-    differ only by float rounding (a person who never moved) would pass and give a wild fit.
-    """
-    if len(chart) < 2 or not np.isfinite(chart).all():
-        return  # the fit reports too few points or NaN itself
-    spread = np.linalg.svd(chart - chart.mean(axis=0), compute_uv=False)
-    size = max(float(np.abs(chart).max()), float(spread[0]), 1e-300)
-    needed = spread[1] if kind == "affine" and len(chart) >= 3 else spread[0]
-    if needed <= 1e-6 * size:
-        what = "an affine fit needs 3 points not on one line" if kind == "affine" else "a similarity fit needs 2 distinct points"
-        raise InvalidRequest(f"the chart points are collinear or coincide (spread {needed:.3g} against coordinates "
-                             f"of size {size:.3g}): {what}")

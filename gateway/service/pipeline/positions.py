@@ -85,6 +85,11 @@ class ChartHistory:
             valid = self._t[~np.isnan(self._t)]
             return float(valid.min()), float(valid.max())
 
+    def points(self) -> np.ndarray:
+        """(n, 2) the chart positions held (a copy), for the calibration's scale check."""
+        with self._lock:
+            return self._uv[:min(self._n, self.capacity)].copy()
+
     def mean_between(self, t_start: float, t_end: float) -> tuple[np.ndarray, int]:
         """Mean chart position over [t_start, t_end] and how many superframes it averages."""
         with self._lock:
