@@ -80,7 +80,7 @@ def test_failed_calibrations_leave_the_active_transform(make_server, model_dir):
     refused({"points": [{"x": 0, "y": 0, "t_start": 1.0, "t_end": 2.0}] * 3}, "no chart positions between")
     refused({"points": [{"x": 0, "y": 0, "t_start": 5.0, "t_end": 2.0}] * 3}, "before t_start")
     refused({"points": good["points"], "kind": "projective"}, "affine")
-    refused({"points": [{"x": 0, "y": 0, "chart": [1, 1]}] * 2, "kind": "similarity"}, "coincide")
+    refused({"points": [{"x": 0, "y": 0, "chart": [1, 1]}] * 2, "kind": "similarity"}, "same room position")
     refused({"points": []}, "at least 1")
     # similarity needs only two distinct points
     r = httpx.post(server.url + "/calibrate", json={"points": good["points"][:2], "kind": "similarity"})
