@@ -60,10 +60,24 @@ def _pump(stream, lines: queue.Queue, keep: list[str]) -> None:
     stream.close()
 
 
+def _descriptor_limit(nofile: int | None):
+    """A preexec_fn that sets the child's RLIMIT_NOFILE (soft and hard: it cannot raise it back)."""
+    if nofile is None:
+        return None
+
+    def limit() -> None:
+        import resource
+
+        resource.setrlimit(resource.RLIMIT_NOFILE, (nofile, nofile))
+
+    return limit
+
+
 class Proc:
-    def __init__(self, args: list[str], **env) -> None:
+    def __init__(self, args: list[str], *, nofile: int | None = None, **env) -> None:
         self.proc = subprocess.Popen([*PCC, *args], cwd=REPO, env=_env(**env), stdout=subprocess.PIPE,
-                                     stderr=subprocess.PIPE, text=True, bufsize=1)
+                                     stderr=subprocess.PIPE, text=True, bufsize=1,
+                                     preexec_fn=_descriptor_limit(nofile))
         self.stdout_lines: queue.Queue[str] = queue.Queue()
         self.stderr_lines: queue.Queue[str] = queue.Queue()
         self.stdout: list[str] = []
@@ -103,16 +117,18 @@ def start_emulator(*, person: str = "P1", seed: int = 0, truth_out: Path | None 
 
 
 def start_gateway(node_urls: list[str], model: Path, data_dir: Path, *, token: str | None = None,
-                  extra: list[str] | None = None) -> tuple[Proc, str]:
+                  extra: list[str] | None = None, env: dict | None = None,
+                  nofile: int | None = None) -> tuple[Proc, str]:
+    """`pcc serve`; the URL it listens on (0.0.0.0 given as 127.0.0.1, where the clients go)."""
     args = ["serve", "--node-urls", ",".join(node_urls), "--model", str(model), "--port", "0",
             "--data-dir", str(data_dir), *(extra or [])]
-    p = Proc(args, PCC_API_TOKEN=token)
+    p = Proc(args, nofile=nofile, PCC_API_TOKEN=token, **(env or {}))
     try:
         m = _read_until(p.proc, p.stderr_lines, r"listening on (http://\S+)", 180)[0]
     except BaseException:
         p.stop()
         raise
-    return p, m.group(1)
+    return p, m.group(1).replace("//0.0.0.0:", "//127.0.0.1:")
 
 
 def wait_for_position(base: str, timeout_s: float = 60.0, poll_s: float = 0.2, *, present: bool = False) -> dict:
