@@ -209,13 +209,13 @@ def slowloris(mode: Mode, n: int = 200, seconds: float = 30.0) -> str:
 def big_first_messages(mode: Mode, n: int = 8) -> str:
     codes, sent = [], []
     for _ in range(n):
-        sock, status = attacks.ws_handshake(mode.port)
+        sock, status, rest = attacks.ws_handshake(mode.port)
         if status != 101:
             codes.append(f"handshake {status}")
             sock.close()
             continue
         sent.append(attacks.ws_send_frame(sock, 15 * 1024 * 1024, timeout_s=WINDOW_S))
-        codes.append(attacks.ws_close_code(sock))
+        codes.append(attacks.ws_close_code(sock, already=rest))
         sock.close()
     return f"close codes {sorted(set(codes), key=str)}; {max(sent or [0]) / 2**20:.2f} MiB of 15 MiB sent at most"
 

@@ -13,7 +13,7 @@ import contextlib
 
 from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 
-from pcc.gateway.api.access import websocket_first_message_auth
+from pcc.gateway.api.access import WS_MESSAGE_TOO_BIG, websocket_first_message_auth
 from pcc.gateway.api.limits import ClientSlots
 from pcc.gateway.service.events import CLIENT_TOPICS, Topic
 
@@ -50,8 +50,11 @@ async def _serve(websocket: WebSocket) -> None:
 
     async def reader() -> None:  # processes the client's close (and ignores anything it sends)
         with contextlib.suppress(WebSocketDisconnect, RuntimeError):
-            while (await websocket.receive())["type"] != "websocket.disconnect":
+            while (message := await websocket.receive())["type"] != "websocket.disconnect":
                 pass
+            if message.get("code") == WS_MESSAGE_TOO_BIG:
+                websocket.app.state.refusals.request("ws_message_too_large",
+                                                     "1009: a WebSocket message past ws_max_message_bytes")
 
     async def sender() -> None:
         with contextlib.suppress(WebSocketDisconnect, RuntimeError, OSError):

@@ -140,8 +140,8 @@ def close_all(socks: list[socket.socket]) -> None:
 
 
 def ws_handshake(port: int, *, host: str = "127.0.0.1", origin: str | None = None,
-                 path: str = "/ws") -> tuple[socket.socket, int | None]:
-    """A raw WebSocket handshake; (socket, HTTP status of the answer)."""
+                 path: str = "/ws") -> tuple[socket.socket, int | None, bytes]:
+    """A raw WebSocket handshake; (socket, HTTP status of the answer, frames read past it)."""
     sock = connect(port)
     key = base64.b64encode(os.urandom(16)).decode()
     extra = f"Origin: {origin}\r\n" if origin else ""
@@ -155,7 +155,8 @@ def ws_handshake(port: int, *, host: str = "127.0.0.1", origin: str | None = Non
             if not chunk:
                 break
             head += chunk
-    return sock, _status(head)
+    head, _, rest = head.partition(b"\r\n\r\n")
+    return sock, _status(head), rest
 
 
 def ws_send_frame(sock: socket.socket, payload_bytes: int, *, chunk_bytes: int = 256 * 1024,
@@ -180,9 +181,10 @@ def ws_send_frame(sock: socket.socket, payload_bytes: int, *, chunk_bytes: int =
     return sent
 
 
-def ws_close_code(sock: socket.socket, timeout_s: float = 5.0) -> int | None:
-    """The close code of the first close frame the server sends (None: no close frame)."""
-    data = read_answer(sock, timeout_s)
+def ws_close_code(sock: socket.socket, timeout_s: float = 5.0, already: bytes = b"") -> int | None:
+    """The close code of the first close frame the server sends (None: no close frame);
+    `already`: the frames read with the handshake."""
+    data = already + read_answer(sock, timeout_s)
     i = 0
     while i + 2 <= len(data):
         opcode, length = data[i] & 0x0F, data[i + 1] & 0x7F

@@ -181,10 +181,10 @@ def test_websocket_and_sse_subscribers_are_capped_with_a_reason_naming_mqtt(make
 def test_websocket_pre_auth_message_is_small_and_has_a_deadline(make_server, model_dir):
     server = make_server(model_dir, host="0.0.0.0", read_token=READ, ws_auth_timeout_s=0.5, ws_max_message_bytes=4096)
     with flowing(server):
-        sock, status = attacks.ws_handshake(server.port)
+        sock, status, rest = attacks.ws_handshake(server.port)
         assert status == 101
         sent = attacks.ws_send_frame(sock, 15 * 1024 * 1024)
-        code = attacks.ws_close_code(sock)
+        code = attacks.ws_close_code(sock, already=rest)
         sock.close()
         with ws_connect(server.ws_url, open_timeout=5) as silent:  # never sends its auth message
             with pytest.raises(ConnectionClosed) as closed:
@@ -196,6 +196,17 @@ def test_websocket_pre_auth_message_is_small_and_has_a_deadline(make_server, mod
     assert closed.value.rcvd.code == 1008
     r = health(server, headers={"Authorization": f"Bearer {READ}"})["refused"]["requests"]
     assert r["ws_message_too_large"] == 1 and r["ws_auth_timeout"] == 1
+
+
+def test_a_large_websocket_message_without_tokens_closes_it_with_1009(make_server, model_dir):
+    server = make_server(model_dir)  # loopback, no token: no auth message awaited, the reader sees it
+    with flowing(server):
+        sock, status, rest = attacks.ws_handshake(server.port)
+        sent = attacks.ws_send_frame(sock, 15 * 1024 * 1024)
+        code = attacks.ws_close_code(sock, already=rest)
+        sock.close()
+    assert status == 101 and code == 1009 and sent < 15 * 1024 * 1024
+    assert wait_until(lambda: health(server)["refused"]["requests"]["ws_message_too_large"] == 1, 5)
 
 
 # -- browsers -------------------------------------------------------------------------------------
@@ -219,7 +230,7 @@ def test_dns_rebinding_gets_nothing(make_server, model_dir):
     before = stored(server)
     with flowing(server):
         evil = httpx.get(server.url + "/positions", headers={"Host": f"evil.example:{server.port}"})
-        sock, status = attacks.ws_handshake(server.port, host="evil.example")
+        sock, status, _ = attacks.ws_handshake(server.port, host="evil.example")
         sock.close()
         assert httpx.get(server.url + "/positions", headers={"Host": f"gw.lan:{server.port}"}).status_code == 200
         assert httpx.get(server.url + "/positions", headers={"Host": f"localhost:{server.port}"}).status_code == 200
