@@ -153,9 +153,9 @@ def test_connection_cap_answers_503_at_once_and_logs_a_line_a_second(make_server
 
 def test_websocket_and_sse_subscribers_are_capped_with_a_reason_naming_mqtt(make_server, model_dir):
     server = make_server(model_dir, ws_max_clients=2, sse_max_clients=1)
-    with flowing(server):
-        first = [ws_connect(server.ws_url, open_timeout=5) for _ in range(2)]
-        third = ws_connect(server.ws_url, open_timeout=5)
+    with flowing(server), contextlib.ExitStack() as stack:
+        first = [stack.enter_context(ws_connect(server.ws_url, open_timeout=5)) for _ in range(2)]
+        third = stack.enter_context(ws_connect(server.ws_url, open_timeout=5))
         with pytest.raises(ConnectionClosed) as closed:
             for _ in range(5):
                 third.recv(timeout=5)
