@@ -220,28 +220,37 @@ class BoundedHttpProtocol(HttpToolsProtocol):
         self.transport.close()
 
 
-def descriptor_budget(max_connections: int, reserve: int = FD_RESERVE) -> int:
-    """The connection cap that fits this process's descriptor limit: the soft RLIMIT_NOFILE is
+def fit_connections(max_connections: int, soft: int, hard: int, reserve: int = FD_RESERVE) -> tuple[int, int]:
+    """(the soft descriptor limit to ask for, the connection cap that fits it): the soft limit is
     raised toward the hard one when `max_connections` needs it; the cap is lowered (never below
-    MIN_CONNECTIONS, else UserError) when even the hard limit is too small."""
-    soft, hard = resource.getrlimit(resource.RLIMIT_NOFILE)
+    MIN_CONNECTIONS, else UserError) when even the hard limit is too small. -1 means unlimited."""
     needed = max_connections + reserve
-    if soft != resource.RLIM_INFINITY and soft < needed:
-        target = needed if hard == resource.RLIM_INFINITY else min(needed, hard)
+    unlimited = resource.RLIM_INFINITY
+    if soft == unlimited or soft >= needed:
+        return soft, max_connections
+    target = needed if hard == unlimited else min(needed, hard)
+    if target >= needed:
+        return target, max_connections
+    if target - reserve < MIN_CONNECTIONS:
+        raise UserError(f"the descriptor limit ({target}, ulimit -n) leaves no room for client connections: "
+                        f"raise it to at least {MIN_CONNECTIONS + reserve}")
+    return target, target - reserve
+
+
+def descriptor_budget(max_connections: int, reserve: int = FD_RESERVE) -> int:
+    """`fit_connections` applied to this process: raises its soft RLIMIT_NOFILE where needed and
+    returns the connection cap (one log line when it had to be lowered)."""
+    soft, hard = resource.getrlimit(resource.RLIMIT_NOFILE)
+    target, cap = fit_connections(max_connections, soft, hard, reserve)
+    if target != soft:
         try:
             resource.setrlimit(resource.RLIMIT_NOFILE, (target, hard))
-            soft = target
         except (ValueError, OSError):
-            pass
-    if soft == resource.RLIM_INFINITY or soft >= needed:
-        return max_connections
-    fitted = soft - reserve
-    if fitted < MIN_CONNECTIONS:
-        raise UserError(f"the descriptor limit ({soft}, ulimit -n) leaves no room for client connections: "
-                        f"raise it to at least {MIN_CONNECTIONS + reserve}")
-    log.warning("max_connections %d lowered to %d: the descriptor limit is %d (ulimit -n)", max_connections,
-                fitted, soft)
-    return fitted
+            target, cap = fit_connections(max_connections, soft, soft, reserve)
+    if cap < max_connections:
+        log.warning("max_connections %d lowered to %d: the descriptor limit is %d (ulimit -n)", max_connections,
+                    cap, target)
+    return cap
 
 
 def quiet_accept_errors(loop: asyncio.AbstractEventLoop, throttle: ThrottledLog | None = None) -> None:

@@ -131,18 +131,20 @@ def test_connection_cap_answers_503_at_once_and_logs_a_line_a_second(make_server
         held = attacks.open_sockets(server.port, 16)
         assert wait_until(lambda: len(server.server.server_state.connections) >= 16, 5)
         answers = []
+        t0 = time.monotonic()
         for _ in range(50):
             s = attacks.connect(server.port)
             with contextlib.suppress(OSError):
                 s.sendall(b"GET /health HTTP/1.1\r\nHost: 127.0.0.1\r\n\r\n")
             answers.append(attacks.read_answer(s, 5))
             s.close()
+        burst_s = time.monotonic() - t0
         r = httpx.get(server.url + "/health", timeout=5)  # the operator too, while the cap is reached
         attacks.close_all(held)
     assert all(a.startswith(b"HTTP/1.1 503") and b"at most 16 connections" in a for a in answers), answers[:2]
     assert r.status_code == 503
     lines = [rec for rec in caplog.records if "max_connections" in rec.getMessage()]
-    assert 1 <= len(lines) <= 3 and not any(rec.exc_info for rec in caplog.records)
+    assert 1 <= len(lines) <= 2 + burst_s and not any(rec.exc_info for rec in caplog.records)  # a line a second
     assert wait_until(lambda: httpx.get(server.url + "/health", timeout=5).status_code == 200, 10)
     assert stored(server) == before
     assert health(server)["refused"]["connections"] == 51
@@ -405,19 +407,15 @@ def test_api_docs_load_no_script_from_elsewhere(make_server, model_dir):
 
 
 def test_a_limit_that_does_not_fit_the_descriptors_is_lowered_or_refused():
-    import resource
-
     from pcc.errors import UserError
-    from pcc.gateway.api.server import FD_RESERVE, descriptor_budget
+    from pcc.gateway.api.server import fit_connections
 
-    soft, hard = resource.getrlimit(resource.RLIMIT_NOFILE)
-    if hard == resource.RLIM_INFINITY:
-        pytest.skip("no hard descriptor limit here to test against")
-    assert descriptor_budget(hard - FD_RESERVE) == hard - FD_RESERVE  # fits once the soft limit is raised
-    assert descriptor_budget(hard + 10) == hard - FD_RESERVE  # lowered to fit
+    assert fit_connections(512, soft=1024, hard=1024, reserve=128) == (1024, 512)  # fits
+    assert fit_connections(512, soft=256, hard=4096, reserve=128) == (640, 512)  # the soft limit is raised
+    assert fit_connections(2000, soft=1024, hard=1024, reserve=128) == (1024, 896)  # the cap is lowered
+    assert fit_connections(512, soft=-1, hard=-1, reserve=128) == (-1, 512)  # unlimited
     with pytest.raises(UserError, match="ulimit"):
-        descriptor_budget(10, reserve=hard)
-    resource.setrlimit(resource.RLIMIT_NOFILE, (soft, hard))
+        fit_connections(512, soft=100, hard=100, reserve=128)
 
 
 def test_every_fed_position_still_reaches_a_websocket_client_after_the_checks(make_server, model_dir):
