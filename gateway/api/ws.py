@@ -18,8 +18,6 @@ from pcc.gateway.api.limits import ClientSlots
 from pcc.gateway.service.events import CLIENT_TOPICS, Topic
 
 router = APIRouter(tags=["position"])
-
-
 TRY_AGAIN_LATER = 1013
 
 
@@ -44,7 +42,7 @@ async def _serve(websocket: WebSocket) -> None:
                                               refusals=websocket.app.state.refusals):
         return
     if gateway is None or not gateway.running:
-        await websocket.close(code=1013, reason="the gateway is starting or stopping")
+        await websocket.close(code=TRY_AGAIN_LATER, reason="the gateway is starting or stopping")
         return
     sub = gateway.bus.subscribe(CLIENT_TOPICS, label="ws")
 

@@ -19,7 +19,7 @@ from pcc.gateway.service.pipeline.inference import LoadedModel
 from pcc.gateway.service.pipeline.positions import PositionEstimator, Transform
 from pcc.gateway.service.store import Store
 from pcc.gateway.service.store.store import CalibrationData
-from pcc.runtime.affine import CalibrationError, fit_transform
+from pcc.runtime.affine import CalibrationError, TransformFit, fit_transform
 
 
 @dataclass(frozen=True)
@@ -71,11 +71,8 @@ class Calibrator:
             chart[i] = uv
             xy[i] = (p.x, p.y)
             stored_points.append(entry)
-        try:
-            check_points(chart, xy, kind, self.room)
-            fit = fit_transform(chart, xy, kind)
-            check_fit(fit, max_condition=self.max_condition, room=self.room,
-                      seen_chart=self.estimator.history.points())
+        try:  # off the loop: the scale check reads up to an hour of chart positions (~40 ms)
+            fit = await asyncio.to_thread(self._checked_fit, chart, xy, kind)
         except CalibrationError as exc:
             raise InvalidRequest(str(exc)) from exc
         for entry, r in zip(stored_points, fit.residuals_m, strict=True):
@@ -90,6 +87,12 @@ class Calibrator:
         self.active = record
         self.estimator.set_transform(Transform(fit.matrix, fit.kind, "calibration", record.id, fit.rmse_m))
         return record
+
+    def _checked_fit(self, chart: np.ndarray, xy: np.ndarray, kind: str) -> TransformFit:
+        check_points(chart, xy, kind, self.room)
+        fit = fit_transform(chart, xy, kind)
+        check_fit(fit, max_condition=self.max_condition, room=self.room, seen_chart=self.estimator.history.points())
+        return fit
 
     async def activate(self, calibration_id: int) -> CalibrationData:
         """Restore an earlier calibration of the model in use: stored as active, applied from the next superframe."""
