@@ -213,7 +213,7 @@ static void stage_report(struct node *n, const struct pcc_slot *slot)
     sf->staged_bytes = (uint16_t)(sf->staged_bytes + len);
 }
 
-static void blink_bytes(uint8_t tx_node, uint32_t superframe_seq, uint8_t *b)
+void node_blink(uint8_t tx_node, uint32_t superframe_seq, uint8_t *b)
 {
     b[0] = NODE_BLINK_FC;
     b[1] = (uint8_t)superframe_seq;
@@ -229,7 +229,7 @@ static int is_slot_blink(const struct node *n, const struct pcc_slot *slot)
 {
     uint8_t got[NODE_BLINK_BYTES + 2];
     uint8_t want[NODE_BLINK_BYTES];
-    blink_bytes(slot->tx_node, n->sf.seq, want);
+    node_blink(slot->tx_node, n->sf.seq, want);
     return radio_read_frame(got, sizeof got) == NODE_BLINK_BYTES && memcmp(got, want, NODE_BLINK_BYTES) == 0;
 }
 
@@ -265,7 +265,7 @@ static enum radio_event arm_slot(struct node *n, const struct pcc_slot *slot)
 {
     if (own_slot(n, slot)) {
         uint8_t blink[NODE_BLINK_BYTES];
-        blink_bytes(n->node_id, n->sf.seq, blink);
+        node_blink(n->node_id, n->sf.seq, blink);
         return radio_transmit_at(slot->offset_us, blink, NODE_BLINK_BYTES);
     }
     struct radio_expect e = {.tx_node = slot->tx_node, .rx_node = n->node_id, .superframe_seq = n->sf.seq};

@@ -18,9 +18,11 @@
 #define NODE_FW_PATCH 0u
 
 #define NODE_HEARTBEAT_US 500000u /* STATUS every 500 ms (PROTOCOL.md 3.3, 5.9) */
-/* Program the transceiver this long before a slot: the SPI writes of a delayed TX or RX take
- * about 40 us at 8 MHz; the rest is margin for a main loop busy with a report. */
-#define NODE_ARM_LEAD_US 1000u
+/* Program a slot into the transceiver as early as this before its offset (the chip then waits for
+ * DX_TIME itself): a main loop busy with a report, or a host process woken late, still programs
+ * it in time. Slots are 2 ms apart (PROTOCOL.md 3.4), so a slot is programmed as soon as the one
+ * before it is done. */
+#define NODE_ARM_LEAD_US 1500u
 /* Receive from this long before a slot's offset: the SYNCs of two nodes reach them a few hundred
  * microseconds apart (USB latency jitter, PROTOCOL.md 3.4). */
 #define NODE_RX_GUARD_US 500u
@@ -105,6 +107,9 @@ uint32_t node_idle_us(const struct node *n, uint32_t now_us);
 /* The next contiguous bytes for the gateway, and how many of them were sent. */
 uint16_t node_tx_peek(const struct node *n, const uint8_t **data);
 void node_tx_done(struct node *n, uint16_t len);
+
+/* The NODE_BLINK_BYTES of the blink node `tx_node` sends in its slot of superframe `seq`. */
+void node_blink(uint8_t tx_node, uint32_t superframe_seq, uint8_t *out);
 
 /* PROTOCOL.md 5.3: the field number of the first invalid CONFIG field, or -1. */
 int node_config_error(const struct pcc_config *c);
