@@ -19,4 +19,9 @@
 /* The default mesh (gateway/acquisition/mesh.default.toml): nodes 0-3 transmit, 4 and 5 only listen */
 #define FIRST_RECEIVER_ONLY_ID 4u
 
+/* board_dwm1001.c, besides node/board.h: the crystal and TIMER1, then SPIM1 (slow until the
+ * DW1000's PLL locks) */
+void board_clock_init(void);
+void board_spi_init(int fast);
+
 #endif

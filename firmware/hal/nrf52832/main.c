@@ -6,9 +6,6 @@
 #include "nrf52832.h"
 #include "uarte.h"
 
-void board_clock_init(void);
-void board_spi_init(int fast);
-
 static struct node node;
 
 static uint8_t node_id(void)

@@ -5,7 +5,9 @@
 
 extern uint32_t _sidata, _sdata, _edata, _sbss, _ebss, _estack;
 int main(void);
-void UARTE0_UART0_IRQHandler(void);
+void Reset_Handler(void);
+void Default_Handler(void);
+#include "uarte.h"
 
 void Reset_Handler(void)
 {

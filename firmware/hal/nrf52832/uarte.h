@@ -11,5 +11,7 @@ uint16_t uarte_rx(const uint8_t **data);
 /* Whether the DMA is free to take the next bytes; uarte_tx starts it on them (at most 255). */
 int uarte_tx_idle(uint16_t *sent);
 void uarte_tx(const uint8_t *data, uint16_t len);
+/* RXSTARTED: point the next reception at the other half of the ring (vector table entry). */
+void UARTE0_UART0_IRQHandler(void);
 
 #endif
