@@ -6,7 +6,7 @@ PIP := $(BIN)/python -m pip
 CONSTRAINTS := -c constraints.txt
 PY_SOURCES := pcc simulator firmware_protocol gateway runtime models tests bench docker setup.py
 
-.PHONY: demo test bench figures docker-test lint model experiments venv venv-dev system-deps clean
+.PHONY: demo test bench figures docker-test lint model experiments venv venv-dev system-deps clean firmware
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -29,6 +29,14 @@ venv-dev: $(VENV)/.stamp-dev
 # broker. Missing ones stop CI (PCC_REQUIRE set by .ci/run); locally their tests skip, saying so.
 system-deps:
 	@bash .ci/system-deps.sh || [ -z "$$PCC_REQUIRE" ]
+
+# The node firmware (firmware/README.md): build/firmware/node-dwm1001.elf and .hex for the DWM1001
+# (with its flash / RAM report, refused over 64 / 32 KB), build/firmware/node-host, the C tests
+# and the fuzzer. The Debian toolchain is installed first when missing (as root).
+FIRMWARE_DEPS := gcc-arm-none-eabi libnewlib-arm-none-eabi clang libclang-rt-14-dev
+firmware:
+	@bash .ci/system-deps.sh $(FIRMWARE_DEPS) || [ -z "$$PCC_REQUIRE" ]
+	$(MAKE) -C firmware BUILD=$(CURDIR)/build/firmware all
 
 demo: $(VENV)/.stamp-run
 	$(BIN)/pcc demo

@@ -93,8 +93,16 @@ FUZZ_CFLAGS := $(CSTD) -O1 -g -fsanitize=fuzzer,address,undefined -fno-sanitize-
 
 fuzz: $(FUZZ)
 
+# Coverage feedback comes from the firmware (decoder, node, driver); the model and the rig run
+# sanitized but uninstrumented, so the fuzzer spends its time on the code under test.
+FUZZ_HARNESS_CFLAGS := $(CSTD) -O1 -g -fsanitize=address,undefined -fno-sanitize-recover=all $(WARN) \
+	$(INCLUDES) -Ihal/host -Itests
+FUZZ_OBJ := $(BUILD)/fuzz-obj
+
 $(FUZZ): tests/fuzz_node.c tests/rig.c $(CORE_SRC) $(HOST_SRC) $(HEADERS) | $(BUILD)
-	$(CLANG) $(FUZZ_CFLAGS) tests/fuzz_node.c tests/rig.c $(CORE_SRC) $(HOST_SRC) -o $@
+	mkdir -p $(FUZZ_OBJ)
+	cd $(FUZZ_OBJ) && $(CLANG) $(FUZZ_HARNESS_CFLAGS:-I%=-I$(CURDIR)/%) -c $(addprefix $(CURDIR)/,tests/rig.c $(HOST_SRC))
+	$(CLANG) $(FUZZ_CFLAGS) tests/fuzz_node.c $(CORE_SRC) $(FUZZ_OBJ)/*.o -o $@
 
 all: cross host tests fuzz
 

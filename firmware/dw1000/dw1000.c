@@ -360,13 +360,29 @@ int dw_tx_at(uint64_t at, const uint8_t *frame, uint8_t len)
     return started_in_time();
 }
 
-int dw_rx_at(uint64_t at, uint32_t timeout_us)
+static void frame_wait_timeout(uint32_t timeout_us)
 {
     uint32_t units = (uint32_t)(((uint64_t)timeout_us * 10000u + DW_FWTO_UNIT_NS_X10 - 1u) / DW_FWTO_UNIT_NS_X10);
     dw_write16(DW_RX_FWTO, 0, (uint16_t)(units > 0xFFFFu ? 0xFFFFu : units));
+}
+
+int dw_rx_at(uint64_t at, uint32_t timeout_us)
+{
+    frame_wait_timeout(timeout_us);
     dw_write40(DW_DX_TIME, 0, at);
     dw_write16(DW_SYS_CTRL, 0, (uint16_t)(DW_SYS_CTRL_RXENAB | DW_SYS_CTRL_RXDLYE));
     return started_in_time();
+}
+
+void dw_rx_now(uint32_t timeout_us)
+{
+    frame_wait_timeout(timeout_us);
+    dw_write16(DW_SYS_CTRL, 0, (uint16_t)DW_SYS_CTRL_RXENAB);
+}
+
+uint32_t dw_time_diff_us(uint64_t from, uint64_t to)
+{
+    return (uint32_t)(((to - from) & DW_TIME_MASK) * 10u / DW_TIME_UNITS_PER_US_X10);
 }
 
 void dw_read_accumulator(uint16_t first_tap, uint16_t n_taps, uint8_t *out)

@@ -52,6 +52,10 @@ uint64_t dw_time_add_us(uint64_t at, uint32_t us);
 int dw_tx_at(uint64_t at, const uint8_t *frame, uint8_t len);
 /* Delayed reception from chip time `at`, giving up `timeout_us` after it; -1 when late. */
 int dw_rx_at(uint64_t at, uint32_t timeout_us);
+/* Reception from now on, giving up after `timeout_us`. */
+void dw_rx_now(uint32_t timeout_us);
+/* Microseconds from chip time `from` to `to` (to later than from by less than 8.6 s). */
+uint32_t dw_time_diff_us(uint64_t from, uint64_t to);
 /* Transceiver off, every TX and RX event cleared. */
 void dw_trx_off(void);
 uint32_t dw_status(void);

@@ -7,6 +7,9 @@
 
 /* Receptions wait this long for LDEDONE / LDEERR after RXFCG before giving up on the LDE. */
 #define RADIO_LDE_POLLS 8u
+/* A late reception is still started when at least this much of its window is left: a blink
+ * (about 170 us at 6.8 Mbps) and some of the guard. */
+#define RADIO_MIN_LISTEN_US 400u
 
 static uint64_t t0_chip;       /* SYS_TIME when the SYNC arrived */
 static uint32_t last_status;   /* SYS_STATUS of the last reception */
@@ -45,7 +48,19 @@ enum radio_event radio_transmit_at(uint32_t offset_us, const uint8_t *frame, uin
 enum radio_event radio_listen_at(uint32_t offset_us, uint32_t window_us, const struct radio_expect *expect)
 {
     board_air_expect(expect);
-    return dw_rx_at(dw_time_add_us(t0_chip, offset_us), window_us) ? RADIO_LATE : RADIO_BUSY;
+    uint64_t at = dw_time_add_us(t0_chip, offset_us);
+    if (dw_rx_at(at, window_us) == 0) {
+        return RADIO_BUSY;
+    }
+    /* programmed late: the window opened before the slot by a guard, so the frame may still come;
+     * listen for what is left of it */
+    uint32_t late_us = dw_time_diff_us(at, dw_sys_time());
+    if (late_us + RADIO_MIN_LISTEN_US >= window_us) {
+        return RADIO_LATE;
+    }
+    board_air_expect(expect);
+    dw_rx_now(window_us - late_us);
+    return RADIO_BUSY;
 }
 
 enum radio_event radio_poll(void)

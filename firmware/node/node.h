@@ -22,13 +22,13 @@
  * DX_TIME itself): a main loop busy with a report, or a host process woken late, still programs
  * it in time. Slots are 2 ms apart (PROTOCOL.md 3.4), so a slot is programmed as soon as the one
  * before it is done. */
-#define NODE_ARM_LEAD_US 1500u
+#define NODE_ARM_LEAD_US 4000u
 /* Receive from this long before a slot's offset: the SYNCs of two nodes reach them a few hundred
  * microseconds apart (USB latency jitter, PROTOCOL.md 3.4). */
 #define NODE_RX_GUARD_US 500u
 /* Frame wait timeout: the guard on both sides plus a blink (about 170 us at 6.8 Mbps with 128
- * preamble symbols), inside the 2 ms between slots. */
-#define NODE_RX_WINDOW_US 1400u
+ * preamble symbols), so the receiver is off 800 us before the next slot's guard begins. */
+#define NODE_RX_WINDOW_US 1200u
 /* Reports of one superframe wait here until report_offset_us (3.4): room for node 4's four
  * 90-tap reports many times over, or one 1016-tap report (4,108 bytes framed). */
 #define NODE_STAGING_BYTES 8192u

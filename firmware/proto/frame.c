@@ -41,10 +41,16 @@ void pcc_decoder_init(struct pcc_decoder *d)
 /* The next "A5 5A" at or after `from`, or `len` when there is none. */
 static size_t find_sof(const uint8_t *buf, size_t from, size_t len)
 {
-    for (size_t i = from; i + 1 < len; i++) {
-        if (buf[i] == PCC_SOF0 && buf[i + 1] == PCC_SOF1) {
+    while (from + 1 < len) {
+        const uint8_t *p = memchr(buf + from, PCC_SOF0, len - from - 1); /* libc's word-wide search */
+        if (!p) {
+            break;
+        }
+        size_t i = (size_t)(p - buf);
+        if (buf[i + 1] == PCC_SOF1) {
             return i;
         }
+        from = i + 1;
     }
     return len;
 }

@@ -28,9 +28,12 @@ import click
 @click.option("--others", type=int, default=0, show_default=True, help="more walkers, never in --truth-out")
 @click.option("--absent-fraction", "absent_fraction", type=float, default=0.0, show_default=True,
               help="fraction of the time the person is out of the room (--truth-out: empty x,y then)")
+@click.option("--recording", "recording", type=click.Path(exists=True, dir_okay=False), default=None,
+              help="play a register export (python -m pcc.firmware_protocol.emulator.recording export) "
+                   "instead of simulating: superframe k is its frame k mod n, as node-host plays it")
 def emulate(scenario: str, person: str, seed: int, host: str, port_base: int, truth_out: str | None,
             faults: tuple[str, ...], use_pty: bool, seconds: float | None, session: int, others: int,
-            absent_fraction: float) -> None:
+            absent_fraction: float, recording: str | None) -> None:
     """Emulated DW1000 nodes speaking firmware_protocol/PROTOCOL.md around a simulated walk."""
     from pcc.firmware_protocol.emulator.faults import parse_fault_specs
     from pcc.firmware_protocol.emulator.mesh import EmulatedMesh
@@ -38,8 +41,17 @@ def emulate(scenario: str, person: str, seed: int, host: str, port_base: int, tr
     parse_fault_specs(list(faults), 255)  # fail fast, before the simulator is built
     if port_base and port_base + 5 > 65535:
         raise click.BadParameter(f"{port_base} + node ids exceed 65535", param_hint="--port-base")
-    mesh = EmulatedMesh(scenario, person, seed, list(faults), truth_out=truth_out, session=session, others=others,
-                        absent_fraction=absent_fraction)
+    if recording is not None:
+        from pcc.firmware_protocol.emulator.recording import RecordingExport, RecordingWorld
+
+        try:
+            world = RecordingWorld(RecordingExport(recording), truth_out=truth_out)
+        except ValueError as exc:
+            raise click.BadParameter(str(exc), param_hint="--recording") from None
+        mesh = EmulatedMesh(faults=list(faults), world=world, seed=seed)
+    else:
+        mesh = EmulatedMesh(scenario, person, seed, list(faults), truth_out=truth_out, session=session, others=others,
+                            absent_fraction=absent_fraction)
     # The handler only records the signal; the main thread looks every 0.1 s. Setting a
     # threading.Event from a handler can deadlock: the handler runs in the main thread, which may
     # hold the Event's own lock at that moment (inside `Event.wait`), as a Ctrl-C right after start

@@ -53,7 +53,11 @@ class EmulatedMesh:
                  faults: Faults | list[str] | tuple[str, ...] | None = None, *,
                  truth_out: str | Path | None = None, rate_hz: float = 40.0,
                  source: ReportSource | None = None, session: int = 0, others: int = 0,
-                 absent_fraction: float = 0.0) -> None:
+                 absent_fraction: float = 0.0, world: Any = None) -> None:
+        """`world`: a ready world instead of one built around the simulator (a RecordingWorld,
+        `recording.py`, plays an export; its `source` gives the nodes and links)."""
+        if world is not None:
+            source = world.source
         self.source = source if source is not None else load_source(
             scenario, person, seed, session=session, others=others, absent_fraction=absent_fraction)
         n = len(self.source.nodes)
@@ -63,7 +67,7 @@ class EmulatedMesh:
             per_node = [faults.copy() for _ in range(n)]
         else:
             per_node = parse_fault_specs(list(faults), n)
-        self.world = World(self.source, rate_hz=rate_hz, seed=seed, truth_out=truth_out)
+        self.world = world if world is not None else World(self.source, rate_hz=rate_hz, seed=seed, truth_out=truth_out)
         self.nodes = [EmulatedNode(int(getattr(nd, "id", i)), _role(nd), self.world, per_node[i], seed=seed)
                       for i, nd in enumerate(self.source.nodes)]
         self.links = list(self.source.links)

@@ -124,7 +124,7 @@ def _whole(name: str, up: str, lay: layout.Layout) -> list[str]:
         lines += [f"    for (uint16_t i = 0; i < m->{var.count_name} && i < PCC_MAX_{vname.upper()}; i++) {{",
                   f"        n = (uint16_t)(n + pcc_{rec}_encode_head(&m->{vname}[i], out + n));", "    }"]
     lines += ["    return n;", "}", ""]
-    lines += [f"/* Parse a payload of `len` bytes: 0, PCC_ERR_SHORT when it is shorter than its layout (the",
+    lines += ["/* Parse a payload of `len` bytes: 0, PCC_ERR_SHORT when it is shorter than its layout (the",
               " * fixed part, or the items its count announces), PCC_ERR_PAYLOAD for an impossible field.",
               " * Bytes beyond the layout are ignored (a newer minor version may append fields). */",
               f"static inline int pcc_{name}_decode(const uint8_t *p, uint16_t len, struct pcc_{name} *m)", "{",

@@ -31,13 +31,18 @@ MESH = MeshSpec(links=DEFAULT_LINKS, window_taps=TAPS, first_path_tap=FIRST_PATH
 
 
 def make_model_dir(path: Path, *, links=DEFAULT_LINKS, first_path_tap: int = FIRST_PATH_TAP, bias=(0.0, 0.0),
-                   transform: list[list[float]] | None = None, hidden: int = 0) -> Path:
-    """A linear (or, with `hidden`, a two-layer) chart model in the real model-directory format."""
+                   transform: list[list[float]] | None = None, hidden: int = 0, dense_seed: int | None = None) -> Path:
+    """A linear (or, with `hidden`, a two-layer) chart model in the real model-directory format.
+
+    With `dense_seed` every tap of every link weighs in (random weights): a position then depends
+    on all of an epoch's CIRs, as the firmware comparison (tests/firmware/) needs."""
     path.mkdir(parents=True, exist_ok=True)
     n_links = len(links)
     w = np.zeros((n_links * TAPS, 2), np.float32)
     w[U_LINK * TAPS + PROBE_TAP, 0] = GAIN
     w[V_LINK * TAPS + PROBE_TAP, 1] = GAIN
+    if dense_seed is not None:
+        w = np.random.default_rng(dense_seed).normal(0.0, 0.05, w.shape).astype(np.float32)
     nodes = [helper.make_node("Reshape", ["cir", "shape"], ["flat"])]
     inits = [numpy_helper.from_array(np.array([-1, n_links * TAPS], np.int64), "shape")]
     if hidden:

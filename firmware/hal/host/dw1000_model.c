@@ -202,9 +202,14 @@ const struct dwm_counters *dwm_counters(void)
 
 static struct reg *find(uint8_t file, uint32_t addr)
 {
+    static struct reg *last; /* transactions walk one register: try the last one found first */
+    if (last && last->file == file && addr >= last->sub && addr < (uint32_t)last->sub + last->len) {
+        return last;
+    }
     for (size_t i = 0; i < N_REGS; i++) {
         struct reg *r = &REGS[i];
         if (r->file == file && addr >= r->sub && addr < (uint32_t)r->sub + r->len) {
+            last = r;
             return r;
         }
     }
