@@ -36,6 +36,9 @@ uint16_t pcc_msg_frame(uint8_t type, const union pcc_msg *msg, uint8_t *out)
     default:
         return 0;
     }
+    if (n == 0) {
+        return 0; /* the encoder refused it (more SCHEDULE slots than PCC_MAX_SLOTS) */
+    }
     if (type == PCC_CIR_REPORT_TYPE) { /* the variable part the encoder leaves to its caller */
         uint32_t taps = (uint32_t)msg->cir_report.n_taps * PCC_CIR_REPORT_ITEM_BYTES;
         if (n + taps > PCC_MAX_PAYLOAD) {

@@ -19,7 +19,8 @@ union pcc_msg {
 enum pcc_verdict pcc_msg_decode(uint8_t type, const uint8_t *payload, uint16_t len, union pcc_msg *out);
 
 /* A whole frame for `msg` of `type` into `out` (PCC_MAX_FRAME bytes); returns its length, or 0
- * for an unknown TYPE. A CIR_REPORT's taps are copied from `msg->cir_report.taps`. */
+ * for an unknown TYPE or a message its layout cannot hold (more than PCC_MAX_SLOTS slots, a
+ * CIR_REPORT over PCC_MAX_PAYLOAD). A CIR_REPORT's taps are copied from `msg->cir_report.taps`. */
 uint16_t pcc_msg_frame(uint8_t type, const union pcc_msg *msg, uint8_t *out);
 
 /* Whether `type` is a command (gateway -> node with a `seq` that its answer echoes). */

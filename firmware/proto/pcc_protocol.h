@@ -375,11 +375,14 @@ static inline void pcc_schedule_decode_head(const uint8_t *p, struct pcc_schedul
     m->n_slots = pcc_get_u8(p + 10);
 }
 
-/* The payload of SCHEDULE; returns its length. */
+/* The payload of SCHEDULE; returns its length, or 0 for more items than PCC_MAX_SLOTS. */
 static inline uint16_t pcc_schedule_encode(const struct pcc_schedule *m, uint8_t *out)
 {
+    if (m->n_slots > PCC_MAX_SLOTS) {
+        return 0;
+    }
     uint16_t n = pcc_schedule_encode_head(m, out);
-    for (uint16_t i = 0; i < m->n_slots && i < PCC_MAX_SLOTS; i++) {
+    for (uint16_t i = 0; i < m->n_slots; i++) {
         n = (uint16_t)(n + pcc_slot_encode_head(&m->slots[i], out + n));
     }
     return n;

@@ -116,12 +116,15 @@ def _whole(name: str, up: str, lay: layout.Layout) -> list[str]:
     lines = [f"/* The payload of {up}; returns its length. */"]
     if isinstance(var, layout.Int16Pairs):
         lines[0] = f"/* The fixed part of {up}; the n_taps x 4 tap bytes follow it (the caller writes them). */"
-    lines += [f"static inline uint16_t pcc_{name}_encode(const struct pcc_{name} *m, uint8_t *out)", "{",
-              f"    uint16_t n = pcc_{name}_encode_head(m, out);"]
+    lines += [f"static inline uint16_t pcc_{name}_encode(const struct pcc_{name} *m, uint8_t *out)", "{"]
+    if isinstance(var, layout.Records):
+        lines[0] = f"/* The payload of {up}; returns its length, or 0 for more items than PCC_MAX_{_variable_name(lay).upper()}. */"
+        lines += [f"    if (m->{var.count_name} > PCC_MAX_{_variable_name(lay).upper()}) {{", "        return 0;", "    }"]
+    lines += [f"    uint16_t n = pcc_{name}_encode_head(m, out);"]
     if isinstance(var, layout.Records):
         rec = _snake(var.layout.cls.__name__)
         vname = _variable_name(lay)
-        lines += [f"    for (uint16_t i = 0; i < m->{var.count_name} && i < PCC_MAX_{vname.upper()}; i++) {{",
+        lines += [f"    for (uint16_t i = 0; i < m->{var.count_name}; i++) {{",
                   f"        n = (uint16_t)(n + pcc_{rec}_encode_head(&m->{vname}[i], out + n));", "    }"]
     lines += ["    return n;", "}", ""]
     lines += ["/* Parse a payload of `len` bytes: 0, PCC_ERR_SHORT when it is shorter than its layout (the",

@@ -68,6 +68,18 @@ def test_ci_mode_fails_the_dashboard_test_where_chromium_is_missing():
     assert "SKIPPED" in out and "missing: chromium" in out, out  # -rs shows why
 
 
+def test_ci_mode_fails_the_firmware_cross_build_where_the_toolchain_is_missing():
+    """.ci/run on a machine without gcc-arm-none-eabi: the cross build test fails; locally it skips."""
+    path = _path_without("arm-none-eabi-gcc")
+    target = "tests/firmware/test_build.py"
+    ci = _pytest(["-q", target], env=_env("all", path=path))
+    out = ci.stdout + ci.stderr
+    assert ci.returncode == 1 and "missing: gcc-arm-none-eabi" in out and "1 failed" in out, out
+    local = _pytest(["-q", "-rs", target], env=_env(None, path=path))
+    out = local.stdout + local.stderr
+    assert local.returncode == 0 and "SKIPPED" in out and "missing: gcc-arm-none-eabi" in out, out
+
+
 def test_even_a_plain_skip_saying_missing_fails_under_the_switch(tmp_path):
     """The hook, not only `require`: a hand-written `pytest.skip("missing: ...")` cannot pass CI."""
     (tmp_path / "pytest.ini").write_text("[pytest]\n")

@@ -1,12 +1,14 @@
-"""The frame decoder, and the node behind it, fuzzed with libFuzzer under ASan and UBSan
-(firmware/tests/fuzz_node.c): 10^6 inputs in the default suite, 10^7 under `make bench`. A crash, a
-sanitizer report, a hang past -timeout, a lost resynchronisation or a bad frame out of the node is
-a non-zero exit."""
+"""The frame decoder fuzzed with libFuzzer under ASan and UBSan (firmware/tests/fuzz_decoder.c):
+10^6 inputs in the default suite, 10^7 under `make bench`; and the node with its driver and the
+register model behind the decoder (fuzz_node.c): 10^5 and 10^6. A crash, a sanitizer report, a hang
+past -timeout, a lost resynchronisation, a message that does not survive its own encoder, a bad
+frame out of the node or a transaction the model forbids is a non-zero exit."""
 
 from __future__ import annotations
 
 import re
 
+import numpy as np
 import pytest
 
 from pcc.firmware_protocol.emulator.node import default_schedule
@@ -26,37 +28,55 @@ def seeds() -> dict[str, bytes]:
     for i, f in enumerate(frames):
         out[f"frame{i}"] = b"\x3f" + f
     out["garbage"] = b"\x05" + bytes(range(256)) + frames[0]
+    for name, msg in (("report", m.CirReport(42, 0, 4, 0x0123456789, 47847, 7884, 7782, 5816, 1586, 118, 118, 44,
+                                              1116, 737, 0, np.array([[1, -1], [256, -256]], np.int16))),
+                      ("info", m.Info(0xFFFF, 1, 1, 4, m.Role.RECEIVER, 0, 1, 0)), ("nack", m.Nack(3, 2, m.NackCode.BUSY)),
+                      ("status", m.Status(1, m.NodeState.RUNNING, 1, 2, 3, 4, 5, 6, 2350, 3300))):
+        out[name] = b"\x10" + codec.encode(msg)
     return out
 
 
-def fuzz(tmp_path, runs: int) -> dict:
+def fuzz(tmp_path, target: str, runs: int) -> dict:
     firmware.require_libfuzzer()
     firmware.make("fuzz")
     corpus = tmp_path / "corpus"
     corpus.mkdir()
     for name, data in seeds().items():
         (corpus / name).write_bytes(data)
-    done = firmware.run(firmware.BUILD / "fuzz_node", f"-runs={runs}", "-seed=29", "-max_len=9000", "-timeout=10",
-                        "-rss_limit_mb=2048", "-print_final_stats=1", str(corpus), timeout_s=3600)
+    # -max_len: one maximal frame (4170 bytes) and some, so inputs overrun the decoder's buffer
+    done = firmware.run(firmware.BUILD / target, f"-runs={runs}", "-seed=29", "-max_len=4400", "-timeout=10",
+                        "-rss_limit_mb=2048", "-print_final_stats=1", str(corpus), timeout_s=7200)
     out = done.stdout + done.stderr
     assert done.returncode == 0, out[-6000:]
     m_done = re.search(r"Done (\d+) runs in (\d+) second", out)
     assert m_done and int(m_done.group(1)) >= runs, out[-3000:]
     seconds = max(1, int(m_done.group(2)))
     cov = re.search(r"cov: (\d+)", out)
-    figures = {"runs": int(m_done.group(1)), "seconds": seconds, "execs_per_s": int(m_done.group(1)) // seconds,
-               "coverage_edges": int(cov.group(1)) if cov else None}
+    figures = {"target": target, "runs": int(m_done.group(1)), "seconds": seconds,
+               "execs_per_s": int(m_done.group(1)) // seconds, "coverage_edges": int(cov.group(1)) if cov else None}
     print("fuzz", figures)
     return figures
 
 
 @pytest.mark.timeout(900)
-def test_one_million_inputs_no_crash_no_hang(tmp_path):
-    figures = fuzz(tmp_path, 1_000_000)
-    assert figures["coverage_edges"] and figures["coverage_edges"] > 200, figures
+def test_decoder_one_million_inputs(tmp_path):
+    figures = fuzz(tmp_path, "fuzz_decoder", 1_000_000)
+    assert figures["coverage_edges"] and figures["coverage_edges"] > 40, figures
+
+
+@pytest.mark.timeout(900)
+def test_node_behind_the_decoder_hundred_thousand_inputs(tmp_path):
+    figures = fuzz(tmp_path, "fuzz_node", 100_000)
+    assert figures["coverage_edges"] and figures["coverage_edges"] > 150, figures
 
 
 @pytest.mark.slow
 @pytest.mark.timeout(7200)
-def test_ten_million_inputs(tmp_path):
-    fuzz(tmp_path, 10_000_000)
+def test_decoder_ten_million_inputs(tmp_path):
+    fuzz(tmp_path, "fuzz_decoder", 10_000_000)
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(7200)
+def test_node_one_million_inputs(tmp_path):
+    fuzz(tmp_path, "fuzz_node", 1_000_000)

@@ -51,7 +51,7 @@ def make(*targets: str, timeout_s: float = 600) -> subprocess.CompletedProcess:
     with open(BUILD.parent / ".firmware-build.lock", "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
         env = dict(os.environ, MAKEFLAGS="")
-        done = subprocess.run(["make", "-C", str(FIRMWARE), f"BUILD={BUILD}", *targets], capture_output=True, text=True,
+        done = subprocess.run(["make", "-j2", "-C", str(FIRMWARE), f"BUILD={BUILD}", *targets], capture_output=True, text=True,
                               timeout=timeout_s, env=env)
     if done.returncode != 0:
         raise AssertionError(f"make {' '.join(targets)} failed:\n{done.stdout[-4000:]}\n{done.stderr[-4000:]}")
