@@ -12,6 +12,8 @@ every report at SYNC, never needs."""
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 import time
 
 import httpx
@@ -43,10 +45,7 @@ def walk(tmp_path_factory):
     return folder, exported, model
 
 
-def run_pcc_module(module: str, *args: str):
-    import subprocess
-    import sys
-
+def run_pcc_module(module: str, *args: str) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", module, *args], capture_output=True, text=True, timeout=300,
                           cwd=firmware.REPO)
 
