@@ -297,9 +297,8 @@ static const struct {
     uint32_t pllcfg;
 } PLLCFG[] = {{1, 0x09000407u}, {2, 0x08400508u}, {3, 0x08401009u}, {4, 0x08400508u}, {5, 0x0800041Du}, {7, 0x0800041Du}};
 
-static void check_radio_setup(const char *what)
+static void check_radio_setup(void)
 {
-    (void)what;
     uint32_t chan = (uint32_t)get(DW_CHAN_CTRL, 0, 4);
     unsigned tx_chan = chan & 0xFu, rx_chan = (chan >> 4) & 0xFu, prf = (chan >> DW_CHAN_CTRL_RXPRF_SHIFT) & 3u;
     unsigned tx_code = (chan >> DW_CHAN_CTRL_TX_PCODE_SHIFT) & 0x1Fu, rx_code = (chan >> DW_CHAN_CTRL_RX_PCODE_SHIFT) & 0x1Fu;
@@ -486,7 +485,7 @@ static int start_time(int delayed, uint64_t *start)
 
 static void start_tx(int delayed)
 {
-    check_radio_setup("TX");
+    check_radio_setup();
     uint64_t start, rmarker;
     M.op = OP_TX;
     M.op_never = start_time(delayed, &start) != 0;
@@ -497,7 +496,7 @@ static void start_tx(int delayed)
 
 static void start_rx(int delayed)
 {
-    check_radio_setup("RX");
+    check_radio_setup();
     uint64_t start, rmarker;
     M.op = OP_RX;
     M.op_never = start_time(delayed, &start) != 0;
