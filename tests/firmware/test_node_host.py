@@ -12,6 +12,7 @@ from __future__ import annotations
 import time
 
 import numpy as np
+import pytest
 import serial
 
 from pcc.firmware_protocol.emulator.node import EmulatedNode, default_schedule
@@ -159,3 +160,34 @@ def test_node_host_answers_and_reports_as_the_emulator_does(host_build, recordin
         assert finals[-1] and sum(finals) == 1, (seq, finals)
     assert late is not None and late.state == m.NodeState.RUNNING and late.sync_count == SUPERFRAMES
     assert np.isclose(late.temperature_cdeg / 100, 23.5, atol=1.0) and late.supply_mv == 3300
+
+
+def test_node_host_on_a_pty_and_one_gateway_at_a_time(host_build, recording):
+    """The other serial side (`--pty`, opened with pyserial as a gateway opens /dev/ttyACM0), and over
+    TCP a second connection closed at once while the first is served (PROTOCOL.md 7)."""
+    host = firmware.NodeHost(2, recording, pty=True).start()
+    try:
+        assert host.url.startswith("/dev/pts/"), host.url
+        wire = Wire(host.url)
+        wire.send(codec.encode(m.Hello(7)))
+        info = wire.answer(7)
+        assert isinstance(info, m.Info) and info.node_id == 2 and info.device_id == m.DW1000_DEVICE_ID
+        wire.port.close()
+    finally:
+        assert host.stop() == 0, "".join(host.stderr)
+    host = firmware.NodeHost(3, recording).start()
+    try:
+        first = Wire(host.url)
+        first.send(codec.encode(m.Hello(8)))
+        assert isinstance(first.answer(8), m.Info)
+        second = serial.serial_for_url(host.url, timeout=0.5)
+        with pytest.raises(serial.SerialException, match="disconnected"):  # closed at once, nothing sent
+            second.read(64)
+        first.send(codec.encode(m.Hello(9)))
+        assert first.answer(9).node_id == 3  # the first is still served
+        first.port.close()
+        third = Wire(host.url)  # and after it left, the next gateway is
+        third.send(codec.encode(m.Hello(10)))
+        assert third.answer(10).seq == 10
+    finally:
+        assert host.stop() == 0, "".join(host.stderr)

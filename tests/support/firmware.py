@@ -69,14 +69,15 @@ class NodeHost:
     node_id: int
     recording: Path
     port: int = 0
+    pty: bool = False  # a pseudo-terminal instead of a TCP port
     proc: subprocess.Popen | None = None
     url: str = ""
     stderr: list[str] = field(default_factory=list)
 
     def start(self, timeout_s: float = 10.0) -> NodeHost:
+        where = ["--pty"] if self.pty else ["--port", str(self.port)]
         self.proc = subprocess.Popen([str(NODE_HOST), "--node-id", str(self.node_id), "--recording", str(self.recording),
-                                      "--port", str(self.port)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                                     text=True)
+                                      *where], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         deadline = time.monotonic() + timeout_s
         line = ""
         while time.monotonic() < deadline:
@@ -84,7 +85,8 @@ class NodeHost:
             m = _URL.search(line)
             if m:
                 self.url = m.group(2)
-                self.port = int(self.url.rsplit(":", 1)[1])
+                if not self.pty:
+                    self.port = int(self.url.rsplit(":", 1)[1])
                 break
             if self.proc.poll() is not None:
                 break
