@@ -22,7 +22,7 @@ from websockets.sync.client import connect
 
 from tests.support import firmware
 from tests.support.gateway import make_model_dir
-from tests.support.procs import Proc, _read_until, run_pcc, start_gateway, wait_for_position
+from tests.support.procs import run_pcc, start_emulator, start_gateway, wait_for_position
 
 pytestmark = [pytest.mark.realtime, pytest.mark.timeout(600)]  # wall-clock rates: `make test` runs it alone
 
@@ -107,9 +107,8 @@ def test_six_node_hosts_behind_pcc_serve_match_the_emulator(walk):
         codes = {h.node_id: h.stop() for h in hosts}
     assert all(code == 0 for code in codes.values()), (codes, [h.stderr[-3:] for h in hosts])
     # -- the Python emulator on the same export ---------------------------------------------------
-    emu = Proc(["emulate", "--port-base", "0", "--recording", str(exported)])
+    emu, urls = start_emulator(recording=exported)
     try:
-        urls = [m.group(2) for m in _read_until(emu.proc, emu.stdout_lines, r"node (\d+): (socket://\S+)", 120, count=6)]
         gw, base_emu = start_gateway(urls, model, folder / "data-emulator")
         try:
             wait_for_position(base_emu, 60, poll_s=0.1)

@@ -87,8 +87,11 @@ class Proc:
 
 
 def start_emulator(*, person: str = "P1", seed: int = 0, truth_out: Path | None = None,
-                   faults: list[str] | None = None) -> tuple[Proc, list[str]]:
+                   faults: list[str] | None = None, recording: Path | None = None) -> tuple[Proc, list[str]]:
+    """`recording`: play a register export (`pcc emulate --recording`) instead of simulating."""
     args = ["emulate", "--port-base", "0", "--person", person, "--seed", str(seed)]
+    if recording is not None:
+        args += ["--recording", str(recording)]
     for fault in faults or []:
         args += ["--fault", fault]
     if truth_out is not None:
