@@ -177,6 +177,10 @@ class SuperframeHealth(BaseModel):
     sync_lateness_ms_p50: float  # how late the SYNC rounds left after their deadline (last 2048)
     sync_lateness_ms_p99: float
     running_s: float
+    # CPU seconds of the acquisition's own thread since it started, less what the epoch consumers
+    # (an inline pipeline) took on it, and theirs: issue 28's "acquisition CPU per superframe"
+    acquisition_cpu_s: float = 0.0
+    consumers_cpu_s: float = 0.0
 
 
 class AcquisitionHealth(BaseModel):

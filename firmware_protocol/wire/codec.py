@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import struct
 import zlib
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, fields
 
 from pcc.firmware_protocol.wire import messages  # noqa: F401 - importing it registers every message
@@ -69,6 +70,9 @@ PAYLOAD_BYTES: dict[MsgType, int] = {MsgType(t): spec.layout.head_bytes for t, s
 MSG_TYPE: dict[type, MsgType] = {cls: MsgType(spec.msg_type) for cls, spec in BY_CLASS.items()}
 
 _CIR_REPORT_LAYOUT = BY_TYPE[MsgType.CIR_REPORT].layout
+
+#: StreamDecoder's `raw` handlers: (view of the buffer, payload offset, payload length) -> taken
+RawHandler = Callable[[memoryview, int, int], bool]
 
 
 def cir_report_frame_bytes(n_taps: int) -> int:
@@ -140,14 +144,23 @@ class StreamDecoder:
     any input: a damaged frame costs that frame only.
     """
 
-    def __init__(self, on_unknown=None, on_short=None) -> None:
+    def __init__(self, on_unknown=None, on_short=None, raw: Mapping[int, RawHandler] | None = None) -> None:
         """`on_unknown(type, payload)` is called for each good frame of an unknown TYPE and
         `on_short(type, payload)` for one of a known TYPE whose payload is shorter than its layout
-        (a node NACKs both); exceptions they raise are not caught."""
+        (a node NACKs both); exceptions they raise are not caught.
+
+        `raw`: TYPE -> handler(view, offset, length) for the frames its caller reads without a
+        message object (the gateway's CIR reports, `pcc.firmware_protocol.wire.cir_records`). It
+        sees a good frame's payload in place (`view[offset:offset + length]`, valid only during
+        the call) and returns True when it took it; False sends the frame down the ordinary path
+        (decoded, checked against its layout, counted) as if there were no handler. Framing, CRCs,
+        resynchronisation and every counter are the same either way: a frame taken counts in
+        `frames_ok`."""
         self._buf = bytearray()
         self.stats = DecoderStats()
         self._on_unknown = on_unknown
         self._on_short = on_short
+        self._raw = dict(raw or {})
 
     @property
     def buffered_bytes(self) -> int:
@@ -163,62 +176,72 @@ class StreamDecoder:
         n = len(buf)
         find = buf.find
         decoders = _DECODERS
-        while True:
-            i = find(SOF, pos)
-            if i < 0:
-                # keep a trailing SOF0: it may be the start of a frame split across chunks
-                keep = 1 if n > pos and buf[n - 1] == SOF[0] else 0
-                stats.bytes_skipped += n - pos - keep
-                pos = n - keep
-                break
-            stats.bytes_skipped += i - pos
-            pos = i
-            if n - i < HEADER_BYTES:
-                break
-            mtype = buf[i + 2]
-            length = buf[i + 3] | (buf[i + 4] << 8)
-            if _CRC8[_CRC8[_CRC8[mtype] ^ buf[i + 3]] ^ buf[i + 4]] != buf[i + 5]:
-                stats.header_errors += 1
-                stats.bytes_skipped += 1
-                pos = i + 1
-                continue
-            if length > MAX_PAYLOAD:
-                stats.length_errors += 1
-                stats.bytes_skipped += 1
-                pos = i + 1
-                continue
-            end = i + HEADER_BYTES + length + TRAILER_BYTES
-            if end > n:
-                break
-            whole = bytes(buf[i + 2 : end])  # immutable copy: the buffer is trimmed below
-            if zlib.crc32(memoryview(whole)[:-4]) != int.from_bytes(whole[-4:], "little"):
-                stats.crc_errors += 1
-                stats.bytes_skipped += 1
-                pos = i + 1
-                continue
-            decode = decoders.get(mtype)
-            if decode is None:
-                stats.unknown_type += 1
-                stats.bytes_skipped += end - i
-                if self._on_unknown is not None:
-                    self._on_unknown(mtype, whole[HEADER_BYTES - 2 : -4])
-                pos = end
-                continue
-            try:
-                out.append(decode(memoryview(whole)[HEADER_BYTES - 2 : -4]))
-                stats.frames_ok += 1
-            except PayloadError as exc:
-                if exc.length:
+        raw = self._raw
+        view = memoryview(buf)  # released before the buffer is trimmed (a view pins its size)
+        try:
+            while True:
+                i = find(SOF, pos)
+                if i < 0:
+                    # keep a trailing SOF0: it may be the start of a frame split across chunks
+                    keep = 1 if n > pos and buf[n - 1] == SOF[0] else 0
+                    stats.bytes_skipped += n - pos - keep
+                    pos = n - keep
+                    break
+                stats.bytes_skipped += i - pos
+                pos = i
+                if n - i < HEADER_BYTES:
+                    break
+                mtype = buf[i + 2]
+                length = buf[i + 3] | (buf[i + 4] << 8)
+                if _CRC8[_CRC8[_CRC8[mtype] ^ buf[i + 3]] ^ buf[i + 4]] != buf[i + 5]:
+                    stats.header_errors += 1
+                    stats.bytes_skipped += 1
+                    pos = i + 1
+                    continue
+                if length > MAX_PAYLOAD:
                     stats.length_errors += 1
-                    if self._on_short is not None:
-                        self._on_short(mtype, whole[HEADER_BYTES - 2 : -4])
-                else:
+                    stats.bytes_skipped += 1
+                    pos = i + 1
+                    continue
+                end = i + HEADER_BYTES + length + TRAILER_BYTES
+                if end > n:
+                    break
+                if zlib.crc32(view[i + 2 : end - 4]) != int.from_bytes(view[end - 4 : end], "little"):
+                    stats.crc_errors += 1
+                    stats.bytes_skipped += 1
+                    pos = i + 1
+                    continue
+                handler = raw.get(mtype) if raw else None
+                if handler is not None and handler(view, i + HEADER_BYTES, length):
+                    stats.frames_ok += 1
+                    pos = end
+                    continue
+                payload = bytes(view[i + HEADER_BYTES : end - 4])  # immutable: the buffer is trimmed below
+                decode = decoders.get(mtype)
+                if decode is None:
+                    stats.unknown_type += 1
+                    stats.bytes_skipped += end - i
+                    if self._on_unknown is not None:
+                        self._on_unknown(mtype, payload)
+                    pos = end
+                    continue
+                try:
+                    out.append(decode(memoryview(payload)))
+                    stats.frames_ok += 1
+                except PayloadError as exc:
+                    if exc.length:
+                        stats.length_errors += 1
+                        if self._on_short is not None:
+                            self._on_short(mtype, payload)
+                    else:
+                        stats.payload_errors += 1
+                    stats.bytes_skipped += end - i
+                except Exception:  # noqa: BLE001 - a good CRC with an impossible payload
                     stats.payload_errors += 1
-                stats.bytes_skipped += end - i
-            except Exception:  # noqa: BLE001 - a good CRC with an impossible payload
-                stats.payload_errors += 1
-                stats.bytes_skipped += end - i
-            pos = end
+                    stats.bytes_skipped += end - i
+                pos = end
+        finally:
+            view.release()
         if pos:
             del buf[:pos]
         return out
@@ -231,6 +254,6 @@ def decode_all(data: bytes) -> list[Message]:
 
 __all__ = [
     "DecoderStats", "FRAME_OVERHEAD_BYTES", "MAX_FRAME", "MAX_PAYLOAD", "MAX_SLOTS", "MSG_TYPE", "PAYLOAD_BYTES",
-    "PayloadError", "SOF", "StreamDecoder",
+    "PayloadError", "RawHandler", "SOF", "StreamDecoder",
     "cir_report_frame_bytes", "crc32", "crc8_smbus", "decode_all", "decode_payload", "encode", "frame",
 ]

@@ -130,8 +130,10 @@ class NodeSession:
         *,
         on_report: Callable[[NodeSession, CirReport, float], None],
         on_state: Callable[[NodeSession, NodeState], None] | None = None,
+        on_cir_payload: Callable[[NodeSession, memoryview, int, int, float], bool] | None = None,
     ) -> None:
         self.node = node
+        self._on_cir = on_cir_payload
         self.config = config
         self.table = table
         self._on_report = on_report
@@ -241,6 +243,7 @@ class NodeSession:
             loop=loop,
             on_messages=self._on_messages,
             on_error=on_error,
+            on_cir_payload=self._on_cir_payload if self._on_cir is not None else None,
             frame_log=self.frame_log,
         )
         try:
@@ -286,7 +289,7 @@ class NodeSession:
 
     async def _watch(self) -> None:
         timing = self.config.timing
-        tick_s = min(0.05, timing.probe_after_s / 2)
+        tick_s = min(0.1, timing.probe_after_s / 2)  # 60 wake-ups a second for six nodes, not 120
         while not self._lost.is_set():
             try:
                 async with asyncio.timeout(tick_s):  # no extra task per tick, unlike wait_for
@@ -382,6 +385,17 @@ class NodeSession:
             handler = handlers.get(type(m))
             if handler is not None:  # commands echoed back have none: any frame is a sign of life
                 handler(m, t_read)
+
+    def _on_cir_payload(self, view: memoryview, offset: int, length: int, t_read: float) -> bool:
+        """A CIR_REPORT's payload in place (the fast path, `on_cir_payload`): True when it was taken;
+        False and the codec decodes it into a `CirReport` for `on_cir_report` instead."""
+        if not self._on_cir(self, view, offset, length, t_read):
+            return False
+        c = self.counters
+        c.frames += 1
+        c.reports += 1
+        c.last_seen_monotonic = t_read
+        return True
 
     # handlers, found by registry.handler_table: on_<message name>(message, t_read_monotonic)
     def on_cir_report(self, report: CirReport, t_read: float) -> None:

@@ -29,7 +29,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from pcc.constants import FIRST_PATH_TAP
 from pcc.constants import WINDOW_TAPS as CIR_TAPS
+from pcc.firmware_protocol.wire.cir_records import record_dtype, rx_timestamps
+from pcc.gateway.acquisition.window import align_window
 from pcc.gateway.contract import DIAG_DTYPE, DIAG_FIELDS, DiagRecords, Epoch
 
 SEQ_MOD = 1 << 32
@@ -62,10 +65,18 @@ class RingBuffer:
     n_links : L, the number of links (axis 1 of `cir`).
     capacity : superframes held at once; must exceed epoch deadline / period.
     hold_frames : superframes a missing link keeps its last CIR before it is zeroed.
+    link_rx : the receiver of each link (lets a FINAL report or a later one settle a superframe).
+    first_path_tap : where `add_payload` aligns a raw report's window (`window.align_window`).
+
+    Two ways in: `add` takes a report already decoded and aligned (tests, the general path),
+    `add_payload` the bytes of a CIR_REPORT payload as they came off the wire (the live
+    acquisition: one copy into a preallocated record, nothing decoded per report); the records of
+    a superframe are decoded and aligned together when it is released (`_unpack`).
     """
 
     def __init__(
-        self, n_links: int, *, capacity: int = 16, hold_frames: int = 3, link_rx: list[int] | None = None
+        self, n_links: int, *, capacity: int = 16, hold_frames: int = 3, link_rx: list[int] | None = None,
+        first_path_tap: int = FIRST_PATH_TAP,
     ) -> None:
         if n_links < 1 or capacity < 2:
             raise ValueError("need n_links >= 1 and capacity >= 2")
@@ -82,6 +93,12 @@ class RingBuffer:
         self._mask = np.zeros((capacity, n_links), dtype=bool)
         self._diag_records = np.zeros((capacity, n_links), dtype=DIAG_DTYPE)
         self._diag = {name: self._diag_records[name] for name in DIAG_FIELDS}  # field views, to fill
+        # raw CIR_REPORT payloads (add_payload), decoded when their superframe is released
+        self.first_path_tap = int(first_path_tap)
+        self._records = np.zeros((capacity, n_links), dtype=record_dtype(CIR_TAPS))
+        self._record_bytes = self._records.view(np.uint8).reshape(capacity, n_links, -1)
+        self.payload_bytes = self._record_bytes.shape[-1]
+        self._raw = np.zeros((capacity, n_links), dtype=bool)
         self._seq = np.full(capacity, -1, dtype=np.int64)
         self._t = np.zeros(capacity, dtype=np.float64)
         self._deadline = np.zeros(capacity, dtype=np.float64)
@@ -122,6 +139,7 @@ class RingBuffer:
         self._count[slot] = 0
         self._final_rx[slot].clear()
         self._mask[slot] = False
+        self._raw[slot] = False
         self._open.append(slot)
         self.stats.opened += 1
         return forced
@@ -139,11 +157,40 @@ class RingBuffer:
         """Store one link's aligned (90,) window for superframe `seq`; True if that completed it.
 
         `diag`: name -> value for some of DIAG_FIELDS, or a tuple of all of them in DIAG_FIELDS
-        order (one store instead of ten: the live acquisition passes that).
+        order (one store instead of ten).
 
         `final`: the report carried the FINAL flag, its receiver sends nothing more for `seq`, so
         its links still missing there are lost (they settle the superframe, see `poll`)."""
         seq &= SEQ_MOD - 1
+        slot = self._admit(seq, link, final)
+        if slot < 0:
+            return False
+        self._cir[slot, link] = cir
+        if type(diag) is tuple:  # every field, in DIAG_FIELDS order: one store
+            self._diag_records[slot, link] = diag
+        elif diag:
+            for name, value in diag.items():
+                arr = self._diag.get(name)
+                if arr is not None:
+                    arr[slot, link] = value
+        return self._stored(seq, slot, link, t_monotonic)
+
+    def add_payload(self, seq: int, link: int, view: memoryview | bytes, offset: int, t_monotonic: float, *,
+                    final: bool = False) -> bool:
+        """`add` for a CIR_REPORT payload of the standard window (`payload_bytes` from `offset` of
+        `view`) as it came off the wire: its bytes are copied into the superframe's records, and
+        decoded and aligned with the others of the superframe when it is released. The caller has
+        read `seq` and the link from it (`cir_records.ROUTE`) and checked its length."""
+        seq &= SEQ_MOD - 1
+        slot = self._admit(seq, link, final)
+        if slot < 0:
+            return False
+        self._record_bytes[slot, link] = view[offset : offset + self.payload_bytes]
+        self._raw[slot, link] = True
+        return self._stored(seq, slot, link, t_monotonic)
+
+    def _admit(self, seq: int, link: int, final: bool) -> int:
+        """The slot a report of `seq` for `link` goes to, or -1 (late, unexpected, duplicate: counted)."""
         slot = seq % self.capacity
         if final and 0 <= link < self.n_links and self._link_rx is not None:
             self.mark_final(seq, self._link_rx[link])
@@ -154,24 +201,21 @@ class RingBuffer:
                     self.link_late[link] += 1
             else:
                 self.stats.unexpected += 1
-            return False
+            return -1
         if not 0 <= link < self.n_links:
             self.stats.unexpected += 1
-            return False
+            return -1
         if self._mask[slot, link]:
             self.stats.duplicate += 1
             self.link_duplicate[link] += 1
-            return False
-        self._cir[slot, link] = cir
-        if type(diag) is tuple:  # every field, in DIAG_FIELDS order: one store (the live acquisition's)
-            self._diag_records[slot, link] = diag
-        elif diag:
-            for name, value in diag.items():
-                arr = self._diag.get(name)
-                if arr is not None:
-                    arr[slot, link] = value
+            return -1
+        return slot
+
+    def _stored(self, seq: int, slot: int, link: int, t_monotonic: float) -> bool:
+        """The bookkeeping of a stored report; True if it completed its superframe."""
         self._mask[slot, link] = True
-        self._count[slot] += 1
+        count = int(self._count[slot]) + 1
+        self._count[slot] = count
         if t_monotonic > self._t_last[slot]:
             self._t_last[slot] = t_monotonic
         self.stats.reports += 1
@@ -181,7 +225,7 @@ class RingBuffer:
             latest = self._rx_latest.get(rx)
             if latest is None or seq_diff(seq, latest) > 0:
                 self._rx_latest[rx] = seq
-        return bool(self._count[slot] == self.n_links)
+        return count == self.n_links
 
     def add_superframe(self, seq: int, cir: np.ndarray, mask: np.ndarray, diag: Mapping[str, np.ndarray] | None,
                        t_monotonic: float) -> bool:
@@ -285,7 +329,33 @@ class RingBuffer:
     def pending(self) -> int:
         return len(self._open)
 
+    def _unpack(self, slot: int) -> None:
+        """Decode the raw payloads of `slot` into its windows and diagnostics, every link at once:
+        the taps to complex64, each window aligned to `first_path_tap` (a shift only where a node
+        placed it elsewhere, which `window.align_window` does link by link)."""
+        raw = self._raw[slot]
+        every = bool(raw.all())
+        records = self._records[slot] if every else self._records[slot][raw]
+        cir = records["taps"].astype(np.float32).view(np.complex64)[..., 0]
+        fp_index = records["fp_index"]
+        window_start = records["window_start_tap"].astype(np.int64)
+        shift = (fp_index >> 6).astype(np.int64) - window_start - self.first_path_tap
+        if shift.any():
+            for k in np.flatnonzero(shift):
+                cir[k] = align_window(cir[k].copy(), int(fp_index[k]), int(window_start[k]), self.first_path_tap)
+        diag = np.empty(len(records), dtype=DIAG_DTYPE)
+        for name in DIAG_FIELDS:
+            diag[name] = rx_timestamps(records) if name == "rx_timestamp" else records[name]
+        if every:
+            self._cir[slot] = cir
+            self._diag_records[slot] = diag
+        else:
+            self._cir[slot, raw] = cir
+            self._diag_records[slot, raw] = diag
+
     def _emit(self, slot: int, now_monotonic: float | None = None) -> Epoch:
+        if self._raw[slot].any():
+            self._unpack(slot)
         mask = self._mask[slot].copy()
         cir = self._cir[slot].copy()
         diag = self._diag_records[slot].copy()

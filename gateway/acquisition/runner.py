@@ -10,8 +10,18 @@
         health() a typed snapshot of node, link and superframe counters.
         stop()   STOPs the nodes and closes the ports.
 
-Everything runs on one asyncio event loop; only the blocking serial reads and writes live in the
-links' threads.
+All of it runs in a thread of its own, `pcc-acquisition`, on an asyncio event loop of its own:
+the six links (read and written without blocking, `serial_link.py`), the node sessions, the SYNC
+clock, the ring buffer and the hand-off of each epoch. The service's event loop (HTTP, WebSocket,
+SSE, MQTT, the database) is another thread, so however busy its clients keep it, nothing of its
+work stands between a node's bytes and the next SYNC; the two share the interpreter's lock,
+which the serving thread must give up every `sys.getswitchinterval()` (0.5 ms in `pcc serve`).
+docs/performance.md has the measurements behind the choice of a thread over a process.
+
+`start()`, `stop()` are coroutines of the caller's loop; `health()` and `serial_dump()` may be
+called from any thread. Consumers (`on_epoch`, `add_listener`, `on_event`) are called on the
+acquisition's thread; a coroutine consumer runs on its loop. `own_thread=False` keeps everything
+on the caller's loop (tests that drive the internals by hand).
 """
 
 from __future__ import annotations
@@ -21,12 +31,14 @@ import contextlib
 import inspect
 import logging
 import operator
+import threading
 import time
 from collections.abc import Awaitable, Callable
 
 import numpy as np
 
 from pcc.errors import UserError
+from pcc.firmware_protocol.wire.cir_records import ROUTE, payload_bytes
 from pcc.firmware_protocol.wire.codec import encode
 from pcc.firmware_protocol.wire.messages import FINAL_SINCE_MINOR, CirFlags, CirReport, Sync
 from pcc.gateway.acquisition.health import RateMeter, monotonic_to_unix
@@ -51,14 +63,21 @@ log = logging.getLogger(__name__)
 EpochCallback = Callable[[Epoch], None] | Callable[[Epoch], Awaitable[None]]
 # a report's diagnostics as the ring buffer stores them: DIAG_FIELDS, in order, are CirReport's own names
 _diag_record = operator.attrgetter(*DIAG_FIELDS)
+_FINAL, _LDE_ERROR = int(CirFlags.FINAL), int(CirFlags.LDE_ERROR)
+_METERS_EVERY_S = 0.05  # the rate meters keep at most 20 samples a second: updating them more often is waste
 
 
 class Acquisition:
     """Drives the mesh and assembles epochs. See the module docstring for the life cycle."""
 
     def __init__(self, config: MeshConfig, on_epoch: EpochCallback | None = None,
-                 on_event: EventCallback | None = None) -> None:
+                 on_event: EventCallback | None = None, *, own_thread: bool = True) -> None:
         self.config = config
+        self.own_thread = own_thread
+        self._thread: threading.Thread | None = None
+        self._cpu_clock: int | None = None  # the acquisition thread's CPU clock (time.pthread_getcpuclockid)
+        self._cpu_s_at_end = 0.0  # its last reading, once the thread has ended
+        self.consumers_cpu_s = 0.0  # of it, spent in the epoch consumers (an inline pipeline)
         self._on_event = on_event
         self.table = compute_slot_table(config)
         self._callbacks: list[EpochCallback] = [on_epoch] if on_epoch is not None else []
@@ -69,9 +88,15 @@ class Acquisition:
             capacity=config.timing.ring_capacity,
             hold_frames=config.timing.hold_frames,
             link_rx=[rx for _, rx in config.link_pairs],
+            first_path_tap=config.first_path_tap,
         )
+        # the fast path takes reports of the ring's window; another length goes through CirReport
+        self._cir_taps = int(config.radio.cir_taps)
+        self._payload_bytes = self.ring.payload_bytes
+        self._cir_taps = self._cir_taps if payload_bytes(self._cir_taps) == self._payload_bytes else -1
         self.sessions = [
-            NodeSession(node, config, self.table, on_report=self._on_report, on_state=self._on_state)
+            NodeSession(node, config, self.table, on_report=self._on_report, on_state=self._on_state,
+                        on_cir_payload=self._on_cir_payload)
             for node in config.nodes
         ]
         for node in config.nodes:
@@ -104,6 +129,7 @@ class Acquisition:
         self._node_rates = [RateMeter() for _ in self.sessions]
         self._pending_callbacks: set[asyncio.Task] = set()
         self._link_missing = np.zeros(n_links, dtype=bool)  # as last reported by a MeshEvent
+        self._t_meters = 0.0
 
     def add_listener(self, callback: EpochCallback) -> None:
         """Another consumer of epochs (the recorder beside inference, for instance)."""
@@ -111,7 +137,7 @@ class Acquisition:
 
     # -- life cycle ---------------------------------------------------------------------------
     async def start(self, *, wait_for_nodes: bool = True) -> None:
-        """Start every node's session and the superframes.
+        """Start every node's session and the superframes (in the acquisition's thread).
 
         With `wait_for_nodes`, waits up to `timing.start_timeout_s` for every node to run and
         raises UserError (naming each node's problem) if none does; superframes then start
@@ -119,6 +145,46 @@ class Acquisition:
         """
         if self._running:
             return
+        if not self.own_thread:
+            await self._start_here(wait_for_nodes)
+            return
+        loop = asyncio.new_event_loop()
+        self._thread = threading.Thread(target=self._thread_main, args=(loop,), name="pcc-acquisition", daemon=True)
+        self._thread.start()
+        try:
+            await asyncio.wrap_future(asyncio.run_coroutine_threadsafe(self._start_here(wait_for_nodes), loop))
+        except BaseException:
+            await self._end_thread()
+            raise
+
+    def _thread_main(self, loop: asyncio.AbstractEventLoop) -> None:
+        """The acquisition's thread: its own event loop until `_end_thread` stops it."""
+        asyncio.set_event_loop(loop)
+        with contextlib.suppress(OSError, AttributeError):
+            self._cpu_clock = time.pthread_getcpuclockid(threading.get_ident())
+        try:
+            loop.run_forever()
+        finally:
+            self._cpu_s_at_end, self._cpu_clock = time.thread_time(), None
+            pending = [t for t in asyncio.all_tasks(loop) if not t.done()]
+            for t in pending:
+                t.cancel()
+            if pending:
+                loop.run_until_complete(asyncio.gather(*pending, return_exceptions=True))
+            loop.run_until_complete(loop.shutdown_default_executor())
+            loop.close()
+
+    async def _end_thread(self) -> None:
+        thread, loop = self._thread, self._loop
+        if thread is None:
+            return
+        if loop is not None and not loop.is_closed():
+            with contextlib.suppress(RuntimeError):
+                loop.call_soon_threadsafe(loop.stop)
+        await asyncio.to_thread(thread.join, 10.0)
+        self._thread = None
+
+    async def _start_here(self, wait_for_nodes: bool) -> None:
         self._loop = asyncio.get_running_loop()
         self._running = True
         self._delivering = True
@@ -132,7 +198,7 @@ class Acquisition:
                 w.cancel()
             if not any(s.state is NodeState.RUNNING for s in self.sessions):
                 problems = "; ".join(f"node {s.node.id} ({s.node.url}): {s.last_error or s.state.value}" for s in self.sessions)
-                await self.stop()
+                await self._stop_here()
                 raise UserError(f"no node came up within {self.config.timing.start_timeout_s:g} s: {problems}")
             for s in self.sessions:
                 if s.state is not NodeState.RUNNING:
@@ -143,6 +209,17 @@ class Acquisition:
     async def stop(self) -> None:
         """Stop the superframes and the nodes. Epochs completed meanwhile are still delivered; once
         it returns, no listener is called again (a recorder may be closed right after)."""
+        if not self._running:
+            return
+        loop = self._loop
+        if self._thread is not None and loop is not None and not loop.is_closed():
+            with contextlib.suppress(RuntimeError):
+                await asyncio.wrap_future(asyncio.run_coroutine_threadsafe(self._stop_here(), loop))
+            await self._end_thread()
+        else:
+            await self._stop_here()
+
+    async def _stop_here(self) -> None:
         if not self._running:
             return
         self._running = False
@@ -156,7 +233,7 @@ class Acquisition:
         for s in self.sessions:
             if s.link is not None and s.state is NodeState.RUNNING:
                 s.link.send(s.shutdown_frames())
-        await asyncio.sleep(0.02)  # let the writers put the STOPs on the wire
+        await asyncio.sleep(0.02)  # let the ports take the STOPs
         for t in self._tasks:
             t.cancel()
         for t in self._tasks:
@@ -200,6 +277,37 @@ class Acquisition:
     def _poll(self) -> None:
         if self.ring.pending:
             self._deliver(self.ring.poll(time.monotonic()))
+
+    def _on_cir_payload(self, session: NodeSession, view: memoryview, offset: int, length: int, t_read: float) -> bool:
+        """A CIR_REPORT payload in place, from the decoder (the fast path): routed by its header
+        alone and copied into the ring buffer as it is (decoded there, a superframe at a time).
+        False for a report of another window length: the codec then decodes it for `_on_report`.
+        The same checks and counters as `_on_report`, which stays the reference."""
+        seq, tx, rx, flags, n_taps = ROUTE.unpack_from(view, offset)
+        if n_taps != self._cir_taps or length < self._payload_bytes:
+            return False
+        if not self._delivering:
+            return True
+        if rx != session.node.id:
+            self.reports_misrouted += 1
+            return True
+        idx = self._link_index.get((tx, rx))
+        if idx is None:
+            self.reports_unlisted += 1
+            return True
+        info = session.info
+        final = bool(flags & _FINAL) and info is not None and info.protocol_minor >= FINAL_SINCE_MINOR
+        ring = self.ring
+        if flags & _LDE_ERROR:
+            self.reports_lde_error += 1
+            if final:
+                ring.mark_final(seq, rx)
+                self._deliver(ring.poll(time.monotonic()))
+            return True
+        completed = ring.add_payload(seq, idx, view, offset, t_read, final=final)
+        if completed or final or seq != ring.oldest_seq:
+            self._deliver(ring.poll(time.monotonic()))
+        return True
 
     def _on_report(self, session: NodeSession, rep: CirReport, t_read: float) -> None:
         if not self._delivering:
@@ -264,6 +372,7 @@ class Acquisition:
         if not epochs or not self._delivering:
             return
         now = time.monotonic()
+        cpu0 = time.thread_time()
         for ep in epochs:
             self.epochs_emitted += 1
             self.last_seq = ep.seq
@@ -280,11 +389,25 @@ class Acquisition:
                 except Exception:  # noqa: BLE001 - a consumer's bug must not stop acquisition
                     self.callback_errors += 1
                     log.exception("epoch callback failed")
+        self.consumers_cpu_s += time.thread_time() - cpu0
+        if now - self._t_meters < _METERS_EVERY_S:
+            return
+        self._t_meters = now
         self._epoch_rate.update(now, self.epochs_emitted)
         for i, meter in enumerate(self._link_rates):
             meter.update(now, int(self.ring.link_reports[i]))
         for i, s in enumerate(self.sessions):
             self._node_rates[i].update(now, s.counters.reports)
+
+    def acquisition_cpu_s(self) -> float:
+        """CPU seconds of the acquisition's thread, less what its epoch consumers took there (0
+        without a thread of its own: its work is then not told apart from the caller's)."""
+        clock = self._cpu_clock
+        try:
+            cpu_s = self._cpu_s_at_end if clock is None else time.clock_gettime(clock)
+        except OSError:  # the thread ended meanwhile
+            cpu_s = self._cpu_s_at_end
+        return max(0.0, cpu_s - self.consumers_cpu_s) if cpu_s else 0.0
 
     def _callback_done(self, task: asyncio.Task) -> None:
         self._pending_callbacks.discard(task)
@@ -372,5 +495,7 @@ class Acquisition:
             sync_lateness_ms_p50=lat_p50,
             sync_lateness_ms_p99=lat_p99,
             running_s=(now - self._t_start) if self._running else 0.0,
+            acquisition_cpu_s=self.acquisition_cpu_s(),
+            consumers_cpu_s=self.consumers_cpu_s,
         )
         return AcquisitionHealth(t=t_unix, running=self._running, nodes=nodes, links=links, superframe=sf)

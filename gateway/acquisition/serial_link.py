@@ -26,18 +26,26 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
+import os
 import queue
 import select
 import threading
 import time
 from collections import deque
 from collections.abc import Callable
+from itertools import repeat
 from typing import NamedTuple
 
 import serial
 
-from pcc.firmware_protocol.wire.codec import FRAME_OVERHEAD_BYTES, StreamDecoder, decode_all
-from pcc.firmware_protocol.wire.messages import Message
+from pcc.firmware_protocol.wire.codec import (
+    FRAME_OVERHEAD_BYTES,
+    HEADER_BYTES,
+    TRAILER_BYTES,
+    StreamDecoder,
+    decode_all,
+)
+from pcc.firmware_protocol.wire.messages import Message, MsgType
 from pcc.firmware_protocol.wire.registry import summary
 
 log = logging.getLogger(__name__)
@@ -74,27 +82,30 @@ class FrameLog:
 
     def __init__(self, frames_each_way: int = 100) -> None:
         self.frames_each_way = frames_each_way
-        self._rx: deque[FrameRecord] = deque(maxlen=frames_each_way)
-        self._tx: deque[FrameRecord] = deque(maxlen=frames_each_way)
-        self._events: deque[FrameRecord] = deque(maxlen=frames_each_way)
+        # (t_monotonic, item) pairs: the records are made only when someone asks
+        self._rx: deque[tuple[float, Message | bytes]] = deque(maxlen=frames_each_way)
+        self._tx: deque[tuple[float, bytes]] = deque(maxlen=frames_each_way)
+        self._events: deque[tuple[float, str]] = deque(maxlen=frames_each_way)
         self._lock = threading.Lock()
 
-    def received(self, t_monotonic: float, messages: list[Message]) -> None:
+    def received(self, t_monotonic: float, messages: list[Message] | list[bytes]) -> None:
+        """Messages decoded from one chunk, or the raw frames the fast path took (kept as bytes)."""
         with self._lock:
-            self._rx.extend(FrameRecord(t_monotonic, "rx", m) for m in messages)
+            self._rx.extend(zip(repeat(t_monotonic), messages))  # no Python call per frame
 
     def sent(self, t_monotonic: float, frame: bytes) -> None:
         with self._lock:
-            self._tx.append(FrameRecord(t_monotonic, "tx", frame))
+            self._tx.append((t_monotonic, frame))
 
     def event(self, t_monotonic: float, text: str) -> None:
         with self._lock:
-            self._events.append(FrameRecord(t_monotonic, "--", text))
+            self._events.append((t_monotonic, text))
 
     def records(self) -> list[FrameRecord]:
         """Everything kept, oldest first."""
         with self._lock:
-            out = [*self._rx, *self._tx, *self._events]
+            out = [FrameRecord(t, direction, item) for direction, kept in (("rx", self._rx), ("tx", self._tx),
+                                                                          ("--", self._events)) for t, item in kept]
         return sorted(out, key=lambda r: r.t_monotonic)
 
     def format(self, *, now_monotonic: float | None = None, title: str = "") -> str:
@@ -143,17 +154,26 @@ def open_port(url: str, *, baudrate: int, timeout_s: float = 1.0) -> serial.Seri
 
 
 class SerialLink:
-    """A connected port: read on the loop (or by a polling thread without a descriptor), written by a thread.
+    """A connected port, read and written on its loop without blocking it.
 
     Parameters
     ----------
     url, baudrate : where the node is.
-    loop : the event loop that receives messages.
+    loop : the event loop that reads and writes the port (the acquisition's own).
     on_messages : called on the loop with (messages, t_read_monotonic) for every chunk that
         decoded to at least one message.
     on_error : called once on the loop with a LinkError when the port fails or closes.
-    write_queue_frames : frames that may wait for the writer before new ones are dropped.
+    on_cir_payload : the fast path for CIR reports: called on the loop, during the decode, with
+        (view, payload offset, payload length, t_read_monotonic) for every good CIR_REPORT frame;
+        True when it took the payload, False to have it decoded into a `CirReport` message.
+    write_queue_bytes : bytes that may wait for the port before new frames are dropped (counted).
     frame_log : where the frames each way are recorded (a new `FrameLog` if not given).
+
+    A port with a file descriptor (a device, a pty, `socket://`) is read with one `os.read` of
+    what is there when the loop sees it readable, and written with `os.write` at once; what the
+    port does not take yet waits in a buffer that the loop writes out when the port can take more
+    (`add_writer`). No thread, no queue, no wake-up of anyone per frame. A URL handler without a
+    descriptor gets a thread that polls it and one that writes it, as before.
     """
 
     def __init__(
@@ -164,7 +184,8 @@ class SerialLink:
         loop: asyncio.AbstractEventLoop,
         on_messages: Callable[[list[Message], float], None],
         on_error: Callable[[LinkError], None],
-        write_queue_frames: int = 256,
+        on_cir_payload: Callable[[memoryview, int, int, float], bool] | None = None,
+        write_queue_bytes: int = 65536,
         frame_log: FrameLog | None = None,
     ) -> None:
         self.url = url
@@ -172,14 +193,22 @@ class SerialLink:
         self._loop = loop
         self._on_messages = on_messages
         self._on_error = on_error
-        self.decoder = StreamDecoder()
+        self._on_cir_payload = on_cir_payload
+        self._t_read = 0.0
+        self._rx_frames: list[bytes] = []  # the chunk's raw-decoded frames, for the frame log
+        raw = {MsgType.CIR_REPORT: self._cir_payload} if on_cir_payload is not None else None
+        self.decoder = StreamDecoder(raw=raw)
         self.frame_log = frame_log if frame_log is not None else FrameLog()
         self._port: serial.SerialBase | None = None
         self._stop = threading.Event()
         self._failed = False
         self._fail_lock = threading.Lock()
-        self._wq: queue.Queue[bytes | None] = queue.Queue(maxsize=write_queue_frames)
+        self.write_queue_bytes = write_queue_bytes
+        self._wbuf = bytearray()  # what the port has not taken yet (descriptor ports)
+        self._writing = False  # the loop watches the descriptor for room (add_writer)
+        self._wq: queue.Queue[bytes | None] | None = None  # the writer thread's (ports without a descriptor)
         self._threads: list[threading.Thread] = []
+        self._fd: int | None = None
         self._reader_fd: int | None = None  # watched by the loop (`add_reader`) while open
         self.bytes_tx = 0
         self.frames_dropped_tx = 0
@@ -193,18 +222,18 @@ class SerialLink:
             self._port.reset_input_buffer()
         self.t_open_monotonic = time.monotonic()
         self.frame_log.event(self.t_open_monotonic, f"{self.url} opened")
-        name = self.url.rsplit("/", 1)[-1]
         try:
             fd = self._port.fileno()
+            os.set_blocking(fd, False)
         except (AttributeError, NotImplementedError, OSError, serial.SerialException):
             fd = None
-        roles = [(self._write_loop, "tx")]
-        if fd is None:
-            roles.append((self._read_loop, "rx"))
-        else:
-            self._reader_fd = fd
+        if fd is not None:
+            self._fd = self._reader_fd = fd
             self._on_loop(self._loop.add_reader, fd, self._on_readable)
-        for target, role in roles:
+            return
+        name = self.url.rsplit("/", 1)[-1]
+        self._wq = queue.Queue(maxsize=max(1, self.write_queue_bytes // 256))
+        for target, role in ((self._write_loop, "tx"), (self._read_loop, "rx")):
             t = threading.Thread(target=target, name=f"serial-{role}-{name}", daemon=True)
             t.start()
             self._threads.append(t)
@@ -234,24 +263,28 @@ class SerialLink:
             loop.call_soon_threadsafe(call)
             done.wait(1.0)
 
-    def _stop_reading(self) -> None:
+    def _stop_watching(self) -> None:
         fd, self._reader_fd = self._reader_fd, None
         if fd is not None:
-            self._on_loop(self._loop.remove_reader, fd)
+            self._loop.remove_reader(fd)
+        if self._writing and self._fd is not None:
+            self._writing = False
+            self._loop.remove_writer(self._fd)
 
     def stop_soon(self) -> None:
-        """Stop delivering and sending at once (non-blocking); close() then joins the threads."""
+        """Stop delivering and sending at once (non-blocking); close() then releases the port."""
         self._stop.set()
-        if self._reader_fd is not None and not self._loop.is_closed():
+        if not self._loop.is_closed():
             with contextlib.suppress(RuntimeError):
-                self._loop.call_soon_threadsafe(self._stop_reading)
+                self._loop.call_soon_threadsafe(self._stop_watching)
 
     def close(self) -> None:
-        """Stop both threads and close the port; safe to call twice and from any state."""
+        """Stop reading and writing and close the port; safe to call twice and from any state."""
         self._stop.set()
-        self._stop_reading()
-        with contextlib.suppress(queue.Full):
-            self._wq.put_nowait(None)
+        self._on_loop(self._stop_watching)
+        if self._wq is not None:
+            with contextlib.suppress(queue.Full):
+                self._wq.put_nowait(None)
         for t in self._threads:
             if t is not threading.current_thread():
                 t.join(timeout=1.0)
@@ -264,25 +297,66 @@ class SerialLink:
     def is_open(self) -> bool:
         return self._port is not None and not self._stop.is_set() and not self._failed
 
-    # -- writing (from the loop; never blocks) ------------------------------------------------
+    # -- writing (on the loop; never blocks) ----------------------------------------------------
     def send(self, frame: bytes) -> bool:
-        """Queue one encoded frame; False (and counted) when the writer is too far behind."""
+        """Write one encoded frame, or queue it behind what the port has not taken yet; False (and
+        counted) when more than `write_queue_bytes` already wait."""
         if not self.is_open:
             return False
-        try:
-            self._wq.put_nowait(frame)
-        except queue.Full:
-            self.frames_dropped_tx += 1
-            return False
+        if self._wq is not None:  # a port without a descriptor: its writer thread
+            try:
+                self._wq.put_nowait(frame)
+            except queue.Full:
+                self.frames_dropped_tx += 1
+                return False
+        elif self._wbuf:
+            if len(self._wbuf) + len(frame) > self.write_queue_bytes:
+                self.frames_dropped_tx += 1
+                return False
+            self._wbuf += frame
+        else:
+            try:
+                n = os.write(self._fd, frame)
+            except BlockingIOError:
+                n = 0
+            except OSError as exc:
+                self._write_failed(exc)
+                return False
+            self.bytes_tx += n
+            if n < len(frame):
+                self._wbuf += frame[n:]
+                self._writing = True
+                self._loop.add_writer(self._fd, self._flush)
         self.frame_log.sent(time.monotonic(), frame)
         return True
 
+    def _flush(self) -> None:
+        """The port can take more: write what waits."""
+        try:
+            n = os.write(self._fd, self._wbuf)
+        except BlockingIOError:
+            return
+        except OSError as exc:
+            self._write_failed(exc)
+            return
+        self.bytes_tx += n
+        del self._wbuf[:n]
+        if not self._wbuf and self._writing:
+            self._writing = False
+            self._loop.remove_writer(self._fd)
+
+    def _write_failed(self, exc: OSError) -> None:
+        self._stop_watching()
+        self._wbuf.clear()
+        if not self._stop.is_set():
+            self._fail(LinkError(f"{self.url}: write failed: {exc}"))
+
     def _write_loop(self) -> None:
-        port = self._port
-        assert port is not None
+        port, wq = self._port, self._wq
+        assert port is not None and wq is not None
         while not self._stop.is_set():
             try:
-                frame = self._wq.get(timeout=_POLL_S)
+                frame = wq.get(timeout=_POLL_S)
             except queue.Empty:
                 continue
             if frame is None:
@@ -298,34 +372,49 @@ class SerialLink:
     # -- reading ------------------------------------------------------------------------------
     def _on_readable(self) -> None:
         """The loop saw the descriptor readable: read what is there and hand on what it decodes."""
-        port = self._port
-        if self._stop.is_set() or port is None:
+        fd = self._reader_fd
+        if self._stop.is_set() or fd is None:
             return
         try:
-            data = port.read(READ_CHUNK_BYTES)
-            if not data:
-                # readable but nothing there: end of file (a pty whose other side closed)
-                fd = self._reader_fd
-                if fd is not None and isinstance(port, serial.Serial) and not _fd_alive(fd):
-                    raise serial.SerialException("device closed")
-                return
-        except (serial.SerialException, OSError, ValueError, TypeError) as exc:
-            self._stop_reading()
-            if not self._stop.is_set():
-                self._fail(LinkError(f"{self.url}: {exc or 'read failed'}"))
+            data = os.read(fd, READ_CHUNK_BYTES)
+        except BlockingIOError:
+            return
+        except OSError as exc:  # EIO: a pty whose other side closed; ECONNRESET
+            self._read_failed(str(exc))
+            return
+        if not data:
+            # end of file: a socket whose peer closed; a pty only once its other side is gone
+            if not isinstance(self._port, serial.Serial) or not _fd_alive(fd):
+                self._read_failed("closed by the other side")
             return
         t_read = time.monotonic()
         messages = self._decode(data, t_read)
         if messages:
             self._on_messages(messages, t_read)
 
+    def _read_failed(self, why: str) -> None:
+        self._stop_watching()
+        if not self._stop.is_set():
+            self._fail(LinkError(f"{self.url}: {why or 'read failed'}"))
+
+    def _cir_payload(self, view: memoryview, offset: int, length: int) -> bool:
+        """The decoder's raw handler for CIR_REPORT: the session's fast path, the frame kept for the log."""
+        if self._on_cir_payload(view, offset, length, self._t_read):
+            self._rx_frames.append(bytes(view[offset - HEADER_BYTES : offset + length + TRAILER_BYTES]))
+            return True
+        return False
+
     def _decode(self, data: bytes, t_read: float) -> list[Message]:
-        """Bytes -> messages; damage and what was received noted in the frame log."""
+        """Bytes -> messages (CIR reports to the fast path); damage and what was received noted in the frame log."""
         stats = self.decoder.stats
         skipped = stats.bytes_skipped
+        self._t_read = t_read
         messages = self.decoder.feed(data)
         if stats.bytes_skipped != skipped:
             self.frame_log.event(t_read, _damage_text(self.decoder, stats.bytes_skipped - skipped))
+        if self._rx_frames:
+            self.frame_log.received(t_read, self._rx_frames)
+            self._rx_frames = []
         if messages:
             self.frame_log.received(t_read, messages)
         return messages
@@ -334,7 +423,6 @@ class SerialLink:
         """A URL handler without a file descriptor: a thread polls it."""
         port = self._port
         assert port is not None
-        deliver = self._loop.call_soon_threadsafe
         while not self._stop.is_set():
             try:
                 data = port.read(READ_CHUNK_BYTES)
@@ -345,13 +433,17 @@ class SerialLink:
             if not data:
                 time.sleep(0.002)
                 continue
-            t_read = time.monotonic()
-            messages = self._decode(data, t_read)
-            if messages:
-                try:
-                    deliver(self._on_messages, messages, t_read)
-                except RuntimeError:  # the loop is closed: we are shutting down
-                    return
+            try:
+                self._loop.call_soon_threadsafe(self._on_chunk, data, time.monotonic())
+            except RuntimeError:  # the loop is closed: we are shutting down
+                return
+
+    def _on_chunk(self, data: bytes, t_read: float) -> None:
+        if self._stop.is_set():
+            return
+        messages = self._decode(data, t_read)
+        if messages:
+            self._on_messages(messages, t_read)
 
     def _fail(self, exc: LinkError) -> None:
         with self._fail_lock:

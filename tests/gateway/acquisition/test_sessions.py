@@ -145,12 +145,14 @@ def test_acquisition_against_six_peers(peers):
         h = acq.health()
         dumps = acq.serial_dump()
         await acq.stop()
-        return h, dumps, acq.health().superframe.skipped_superframes
+        # superframes run in the acquisition's thread: from its start to its stop, which the
+        # caller's loop sees a scheduling delay after each (long on a loaded host)
+        return h, dumps, acq.health().superframe.skipped_superframes, time.monotonic() - acq.clock.origin_monotonic
 
-    h, dumps, skipped = asyncio.run(go())
+    h, dumps, skipped, ran_s = asyncio.run(go())
     assert sorted(dumps) == list(range(6)) and dumps[4].startswith("node 4 (")
     assert "rx  CIR_REPORT superframe_seq=" in dumps[4] and "tx  SYNC superframe_seq=" in dumps[4]
-    assert 70 <= len(epochs) + skipped <= 82
+    assert 70 <= len(epochs) + skipped <= 40 * ran_s + 1, (len(epochs), skipped, ran_s)
     assert sum(e.complete for e in epochs) >= len(epochs) - 2
     # in order, none twice; a gap only where the loop woke a whole period late and skipped a SYNC
     # (counted; a fresh CI machine stalled 0.2 s once, skipping 8)
