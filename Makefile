@@ -6,7 +6,7 @@ PIP := $(BIN)/python -m pip
 CONSTRAINTS := -c constraints.txt
 PY_SOURCES := pcc simulator firmware_protocol gateway runtime models tests bench docker setup.py
 
-.PHONY: demo test bench figures docker-test lint model experiments venv venv-dev system-deps clean
+.PHONY: demo test bench bench-board figures docker-test lint model experiments venv venv-dev system-deps clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -47,6 +47,12 @@ test: $(VENV)/.stamp-dev system-deps
 
 bench: $(VENV)/.stamp-dev
 	$(BIN)/python -m pytest -q -m slow -s bench tests
+
+# Issue 28: the whole gateway process at 40 Hz as a small board would run it (bench/board.py): CPU
+# share, acquisition CPU a superframe, a 0.2-core cgroup quota, RSS after 10 minutes, replay, the
+# paper network; one JSON line at the end (about 20 minutes; root for the cgroup, mosquitto).
+bench-board: $(VENV)/.stamp-dev
+	$(BIN)/python bench/board.py
 
 # The container image built with podman and run here against `pcc emulate` (docker/test.py; root).
 docker-test: $(VENV)/.stamp-run

@@ -63,6 +63,18 @@ def cpu_s(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / CLK_TCK
 
 
+def thread_cpu_s(pid: int) -> dict[str, float]:
+    """CPU seconds of each of the process's threads by kernel name (the same names summed)."""
+    out: dict[str, float] = {}
+    for tid in os.listdir(f"/proc/{pid}/task"):
+        with contextlib.suppress(OSError):
+            task = Path(f"/proc/{pid}/task/{tid}")
+            fields = (task / "stat").read_text().rsplit(")", 1)[1].split()
+            name = (task / "comm").read_text().strip()
+            out[name] = out.get(name, 0.0) + (int(fields[11]) + int(fields[12])) / CLK_TCK
+    return out
+
+
 def rss_mb(pid: int) -> float:
     for line in Path(f"/proc/{pid}/status").read_text().splitlines():
         if line.startswith("VmRSS:"):
@@ -167,9 +179,9 @@ def p99(values) -> float | None:
 # ---- phases ------------------------------------------------------------------------------------------
 def measure(pid: int, base: str, seconds: float) -> dict:
     """Process CPU over wall, superframes and acquisition CPU from /health, over `seconds`."""
-    h0, c0, t0, la0 = health(base), cpu_s(pid), time.monotonic(), loadavg()
+    h0, c0, t0, la0, th0 = health(base), cpu_s(pid), time.monotonic(), loadavg(), thread_cpu_s(pid)
     time.sleep(seconds)
-    h1, c1, t1 = health(base), cpu_s(pid), time.monotonic()
+    h1, c1, t1, th1 = health(base), cpu_s(pid), time.monotonic(), thread_cpu_s(pid)
     sf0, sf1 = h0["superframe"], h1["superframe"]
     wall = t1 - t0
     epochs = sf1["epochs"] - sf0["epochs"]
@@ -187,6 +199,10 @@ def measure(pid: int, base: str, seconds: float) -> dict:
         "position_ms_p50": h1["inference"]["position_ms_p50"],
         "position_ms_p99": h1["inference"]["position_ms_p99"],
         "positions_per_s": h1["positions"]["rate_hz"],
+        "threads_cpu_ms_per_superframe": {name: round((th1[name] - th0.get(name, 0.0)) * 1e3 / max(epochs, 1), 3)
+                                           for name in th1 if th1[name] - th0.get(name, 0.0) > 0},
+        "consumers_cpu_ms_per_superframe": round((sf1.get("consumers_cpu_s", 0.0) - sf0.get("consumers_cpu_s", 0.0))
+                                                 * 1e3 / max(epochs, 1), 3),
         "loadavg": [la0, loadavg()],
     }
 

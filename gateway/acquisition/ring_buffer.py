@@ -86,6 +86,12 @@ class RingBuffer:
         # receiver of each link, for "can no longer report" (None: only completeness and deadlines)
         self._link_rx = None if link_rx is None else [int(r) for r in link_rx]
         self._rx_latest: dict[int, int] = {}
+        # per receiver: how many links it reports, and per slot how many of them are in (lists:
+        # `_settled` runs at every FINAL report, where numpy calls on a few numbers cost more)
+        self._receivers = sorted(set(self._link_rx or ()))
+        rx_slot = {rx: k for k, rx in enumerate(self._receivers)}
+        self._link_rx_slot = [rx_slot[rx] for rx in self._link_rx or ()]
+        self._rx_need = [self._link_rx.count(rx) for rx in self._receivers] if self._link_rx else []
         self._rx_down: set[int] = set()
         self.capacity = capacity
         self.hold_frames = hold_frames
@@ -106,6 +112,7 @@ class RingBuffer:
         self._count = np.zeros(capacity, dtype=np.int32)
         # receivers whose FINAL report of the slot's superframe has arrived
         self._final_rx: list[set[int]] = [set() for _ in range(capacity)]
+        self._rx_fresh: list[list[int]] = [[0] * len(self._receivers) for _ in range(capacity)]
         # open superframes in sequence order, as ring slots
         self._open: list[int] = []
         self._last_emitted: int | None = None
@@ -138,6 +145,7 @@ class RingBuffer:
         self._t_last[slot] = 0.0
         self._count[slot] = 0
         self._final_rx[slot].clear()
+        self._rx_fresh[slot] = [0] * len(self._receivers)
         self._mask[slot] = False
         self._raw[slot] = False
         self._open.append(slot)
@@ -222,6 +230,7 @@ class RingBuffer:
         self.link_reports[link] += 1
         if self._link_rx is not None:
             rx = self._link_rx[link]
+            self._rx_fresh[slot][self._link_rx_slot[link]] += 1
             latest = self._rx_latest.get(rx)
             if latest is None or seq_diff(seq, latest) > 0:
                 self._rx_latest[rx] = seq
@@ -262,6 +271,9 @@ class RingBuffer:
         self.stats.reports += n
         self.link_reports += mask
         if self._link_rx is not None:
+            fresh = self._rx_fresh[slot]
+            for link in np.flatnonzero(mask).tolist():
+                fresh[self._link_rx_slot[link]] += 1
             for rx in {self._link_rx[link] for link in np.flatnonzero(mask)}:
                 latest = self._rx_latest.get(rx)
                 if latest is None or seq_diff(seq, latest) > 0:
@@ -289,11 +301,9 @@ class RingBuffer:
             return False
         seq = int(self._seq[slot])
         final = self._final_rx[slot]
-        # each receiver still owing a report, once (a plain list: numpy calls on 14 booleans
-        # cost more than the loop; this runs at every FINAL report)
-        waiting = {rx for rx, fresh in zip(self._link_rx, self._mask[slot].tolist(), strict=True) if not fresh}
-        for rx in waiting:
-            if rx in self._rx_down or rx in final:
+        down = self._rx_down
+        for rx, need, fresh in zip(self._receivers, self._rx_need, self._rx_fresh[slot], strict=True):
+            if fresh == need or rx in down or rx in final:
                 continue
             latest = self._rx_latest.get(rx)
             if latest is None or seq_diff(latest, seq) <= 0:

@@ -67,6 +67,15 @@ _FINAL, _LDE_ERROR = int(CirFlags.FINAL), int(CirFlags.LDE_ERROR)
 _METERS_EVERY_S = 0.05  # the rate meters keep at most 20 samples a second: updating them more often is waste
 
 
+def name_os_thread(name: str) -> None:
+    """Give the calling thread its name in the kernel too (`top -H`, /proc/PID/task/TID/comm), where
+    Python's own names do not reach: the board bench reads each thread's CPU by it."""
+    with contextlib.suppress(OSError, AttributeError):
+        import ctypes
+
+        ctypes.CDLL(None, use_errno=True).prctl(15, name.encode()[:15], 0, 0, 0)  # PR_SET_NAME
+
+
 class Acquisition:
     """Drives the mesh and assembles epochs. See the module docstring for the life cycle."""
 
@@ -160,6 +169,7 @@ class Acquisition:
     def _thread_main(self, loop: asyncio.AbstractEventLoop) -> None:
         """The acquisition's thread: its own event loop until `_end_thread` stops it."""
         asyncio.set_event_loop(loop)
+        name_os_thread("pcc-acquisition")
         with contextlib.suppress(OSError, AttributeError):
             self._cpu_clock = time.pthread_getcpuclockid(threading.get_ident())
         try:

@@ -7,24 +7,75 @@ stops reading loses old positions and nobody else notices. An event's JSON text 
 by whichever subscriber asks first (`Event.json`), not once per client.
 
 Runs on the event loop only (the pipeline hands its results over with
-`loop.call_soon_threadsafe`).
+`loop.call_soon_threadsafe`). A subscriber's queue is an `EventQueue`: asyncio.Queue's methods
+that the bus and its readers use, on a deque with one waiting reader; publishing to 20 clients 40
+times a second through asyncio.Queue's general machinery (its getters and putters, a future per
+`get`) cost the serving thread more than the sends themselves (docs/performance.md).
 """
 
 from __future__ import annotations
 
 import asyncio
 import itertools
+from collections import deque
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 
 from pcc.gateway.service.events import Event, Topic
 
 
+class EventQueue:
+    """A bounded FIFO of events for one reader: `put_nowait`, `get_nowait`, `await get()`, `empty`,
+    `full`, `qsize`, as asyncio.Queue has them (QueueFull, QueueEmpty included). One reader at a
+    time awaits `get` (each subscription has one); the writer never waits."""
+
+    __slots__ = ("maxsize", "_items", "_waiter")
+
+    def __init__(self, maxsize: int) -> None:
+        self.maxsize = int(maxsize)
+        self._items: deque[Event] = deque()
+        self._waiter: asyncio.Future | None = None
+
+    def qsize(self) -> int:
+        return len(self._items)
+
+    def empty(self) -> bool:
+        return not self._items
+
+    def full(self) -> bool:
+        return 0 < self.maxsize <= len(self._items)
+
+    def put_nowait(self, item: Event) -> None:
+        if self.full():
+            raise asyncio.QueueFull
+        self._items.append(item)
+        waiter = self._waiter
+        if waiter is not None:
+            self._waiter = None
+            if not waiter.done():
+                waiter.set_result(None)
+
+    def get_nowait(self) -> Event:
+        if not self._items:
+            raise asyncio.QueueEmpty
+        return self._items.popleft()
+
+    async def get(self) -> Event:
+        while not self._items:
+            waiter = self._waiter = asyncio.get_running_loop().create_future()
+            try:
+                await waiter
+            finally:
+                if self._waiter is waiter:
+                    self._waiter = None
+        return self._items.popleft()
+
+
 @dataclass(eq=False)
 class Subscription:
     id: int
     topics: frozenset[Topic]
-    queue: asyncio.Queue[Event]
+    queue: EventQueue
     label: str = ""
     delivered: int = 0
     dropped: int = 0
@@ -52,7 +103,7 @@ class Bus:
 
     def subscribe(self, topics: Iterable[Topic] = tuple(Topic), *, label: str = "",
                   queue_size: int | None = None) -> Subscription:
-        sub = Subscription(next(self._ids), frozenset(topics), asyncio.Queue(queue_size or self.queue_size), label)
+        sub = Subscription(next(self._ids), frozenset(topics), EventQueue(queue_size or self.queue_size), label)
         self._subs[sub.id] = sub
         return sub
 
