@@ -87,7 +87,7 @@ def loadavg() -> list[float]:
 
 
 def health(base: str) -> dict:
-    return httpx.get(base + "/health", timeout=10).json()
+    return httpx.get(base + "/health", timeout=120).json()  # slow under a flood of clients: that is the service degrading
 
 
 @contextlib.contextmanager
@@ -180,6 +180,7 @@ def p99(values) -> float | None:
 def measure(pid: int, base: str, seconds: float) -> dict:
     """Process CPU over wall, superframes and acquisition CPU from /health, over `seconds`."""
     h0, c0, t0, la0, th0 = health(base), cpu_s(pid), time.monotonic(), loadavg(), thread_cpu_s(pid)
+    rows0 = h0["position_log"].get("written", 0)
     time.sleep(seconds)
     h1, c1, t1, th1 = health(base), cpu_s(pid), time.monotonic(), thread_cpu_s(pid)
     sf0, sf1 = h0["superframe"], h1["superframe"]
@@ -196,8 +197,11 @@ def measure(pid: int, base: str, seconds: float) -> dict:
         "superframes_lost_fraction": round(max(0.0, 1 - epochs / (wall * sf1["target_rate_hz"])), 5),
         "skipped_syncs": sf1["skipped_superframes"] - sf0["skipped_superframes"],
         "nodes_lost": lost,
+        "position_log_rows_per_s": round((h1["position_log"].get("written", 0) - rows0) / wall, 2),
         "position_ms_p50": h1["inference"]["position_ms_p50"],
         "position_ms_p99": h1["inference"]["position_ms_p99"],
+        "position_complete_ms_p50": h1["inference"].get("position_complete_ms_p50"),
+        "position_complete_ms_p99": h1["inference"].get("position_complete_ms_p99"),
         "positions_per_s": h1["positions"]["rate_hz"],
         "threads_cpu_ms_per_superframe": {name: round((th1[name] - th0.get(name, 0.0)) * 1e3 / max(epochs, 1), 3)
                                            for name in th1 if th1[name] - th0.get(name, 0.0) > 0},
@@ -208,7 +212,8 @@ def measure(pid: int, base: str, seconds: float) -> dict:
 
 
 def run_gateway_phase(model: Path, work: Path, *, urls: list[str], mqtt_url: str, free_s: float, quota_s: float,
-                      rss_after_s: float, n_clients: int, profile_s: float = 0.0, label: str = "shipped") -> dict:
+                      rss_after_s: float, n_clients: int, profile_s: float = 0.0, label: str = "shipped",
+                      flood_clients: int = 0, flood_s: float = 30.0) -> dict:
     data = work / f"data-{label}"
     gw, base = start_gateway(urls, model, data, extra=["--mqtt-url", mqtt_url])
     pid = gw.proc.pid
@@ -231,6 +236,8 @@ def run_gateway_phase(model: Path, work: Path, *, urls: list[str], mqtt_url: str
                 t_q1 = time.monotonic()
                 out["quota"] |= throttled(cg)
         results = clients.results(60)
+        if flood_clients:
+            out["flood"] = flood(base, pid, flood_clients, flood_s, work)
         if quota_s:
             out["quota"]["positions_per_s_min_10s"] = min(per_window_rates(results, t_q0, t_q1) or [0.0])
             out["quota"]["positions_per_s_each_10s"] = per_window_rates(results, t_q0, t_q1)
@@ -252,6 +259,23 @@ def run_gateway_phase(model: Path, work: Path, *, urls: list[str], mqtt_url: str
     if "Traceback" in err:
         out["gateway_stderr_tail"] = err[-2000:]
     return out
+
+
+def flood(base: str, pid: int, n_clients: int, seconds: float, work: Path, processes: int = 2) -> dict:
+    """`n_clients` WebSocket clients (in `processes` processes) against the gateway for `seconds`:
+    what the mesh and the position log do meanwhile (issue 27: 500 readers once starved the mesh)."""
+    share = [n_clients // processes + (i < n_clients % processes) for i in range(processes)]
+    clients = [Clients(base, k, seconds + 20.0, work / f"flood-{i}.json") for i, k in enumerate(share)]
+    time.sleep(15.0)  # they connect
+    m = measure(pid, base, seconds)
+    results = [c for part in clients for c in part.results(120)]
+    rates = [len(c["seq"]) / (seconds + 5.0) for c in results]
+    return {"clients": n_clients, "superframes_per_s": m["superframes_per_s"], "skipped_syncs": m["skipped_syncs"],
+            "nodes_lost": m["nodes_lost"], "cpu_fraction": m["cpu_fraction"],
+            "acquisition_cpu_ms_per_superframe": m["acquisition_cpu_ms_per_superframe"],
+            "positions_published_per_s": m["positions_per_s"], "position_log_rows_per_s": m["position_log_rows_per_s"],
+            "client_positions_per_s_mean": round(float(np.mean(rates)), 2) if rates else 0.0,
+            "loadavg": m["loadavg"]}
 
 
 def profile(pid: int, seconds: float, work: Path) -> dict:
@@ -295,6 +319,16 @@ def paper_models(shipped: Path, work: Path) -> dict[str, Path]:
     return {"paper_fp32": fp32, "paper_int8": quantize(fp32, calib, work / "paper-int8", frames=200).out}
 
 
+def _plain(value):
+    """numpy scalars (and anything else json does not know) as Python values."""
+    return value.item() if hasattr(value, "item") else str(value)
+
+
+def save(figures: dict, path: Path) -> None:
+    """Every phase's figures as they come (a later phase failing loses nothing)."""
+    path.write_text(json.dumps(figures, default=_plain) + "\n")
+
+
 def commit() -> str:
     return subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=REPO, capture_output=True, text=True).stdout.strip()
 
@@ -307,6 +341,8 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--profile", type=float, default=0.0, help="py-spy the gateway for this many seconds")
     ap.add_argument("--no-paper", action="store_true", help="skip the paper network's phases")
     ap.add_argument("--live-only", action="store_true", help="the shipped model's live phases alone (development)")
+    ap.add_argument("--flood", type=int, default=int(env_s("BOARD_FLOOD_CLIENTS", 500)),
+                    help="then this many WebSocket clients at once (0: none)")
     ap.add_argument("--work", type=Path, default=REPO / "build" / "board")
     args = ap.parse_args(argv)
     q = 0.1 if args.quick else 1.0
@@ -324,19 +360,26 @@ def main(argv: list[str] | None = None) -> dict:
             figures["profile"] = run_gateway_phase(model, args.work, urls=urls, mqtt_url=broker.url, free_s=0,
                                                    quota_s=0, rss_after_s=0, n_clients=n_clients,
                                                    profile_s=args.profile, label="profile")
-            print(json.dumps(figures))
+            print(json.dumps(figures, default=_plain))
             return figures
         figures["shipped"] = run_gateway_phase(model, args.work, urls=urls, mqtt_url=broker.url, free_s=free_s,
                                                quota_s=quota_s, rss_after_s=rss_after_s, n_clients=n_clients)
+        save(figures, args.work / "figures.json")
+        if args.flood:  # a gateway of its own: the flood's buffers stay out of the RSS figure
+            figures["flood"] = run_gateway_phase(model, args.work, urls=urls, mqtt_url=broker.url, free_s=0, quota_s=0,
+                                                 rss_after_s=0, n_clients=n_clients, label="flood",
+                                                 flood_clients=args.flood, flood_s=env_s("BOARD_FLOOD_S", 30) * q)["flood"]
         if args.live_only:
-            print(json.dumps(figures))
+            print(json.dumps(figures, default=_plain))
             return figures
         figures["network"] = network_figures(model, args.work)
+        save(figures, args.work / "figures.json")
         if not args.no_paper:
             for name, path in paper_models(model, args.work).items():
                 figures[name] = run_gateway_phase(path, args.work, urls=urls, mqtt_url=broker.url, free_s=0,
                                                   quota_s=env_s("BOARD_PAPER_S", 60) * q, rss_after_s=0,
                                                   n_clients=n_clients, label=name)
+                save(figures, args.work / "figures.json")
     finally:
         emu.stop()
         broker.stop()
@@ -348,11 +391,15 @@ def main(argv: list[str] | None = None) -> dict:
         "quota_lost_le_0.5pct": quota.get("superframes_lost_fraction", 1) <= 0.005,
         "position_p99_le_paced_p99_plus_1ms": (free.get("position_ms_p99") or 99)
         <= figures["network"]["paced_ms_p99"] + 1.0,
+        "complete_position_p99_le_paced_p99_plus_1ms": (free.get("position_complete_ms_p99") or 99)
+        <= figures["network"]["paced_ms_p99"] + 1.0,
         "replay_ge_0.5_bare": figures["network"]["replay_over_bare"] >= 0.5,
         "rss_le_160_mb": figures["shipped"].get("rss_mb", 999) <= 160,
         "no_node_lost": figures["shipped"].get("nodes_lost_total", 1) == 0,
+        "flood_no_node_lost": figures.get("flood", {}).get("nodes_lost", 0) == 0,
     }
-    print(json.dumps(figures))
+    save(figures, args.work / "figures.json")
+    print(json.dumps(figures, default=_plain))
     return figures
 
 

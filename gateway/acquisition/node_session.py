@@ -156,6 +156,9 @@ class NodeSession:
         self.running_event = asyncio.Event()  # set while RUNNING
         self._handlers = handler_table(self)
         self.frame_log = FrameLog()  # the last frames each way, across reconnects (serial_dump)
+        # True while the acquisition calls `check_liveness` at every superframe; until then (and for
+        # a session on its own) `_watch` polls ten times a second
+        self.liveness_by_caller = False
 
     # -- state ------------------------------------------------------------------------------
     def _set_state(self, state: NodeState) -> None:
@@ -288,25 +291,32 @@ class NodeSession:
         await self._command(lambda s: Start(seq=s))
 
     async def _watch(self) -> None:
-        timing = self.config.timing
-        tick_s = min(0.1, timing.probe_after_s / 2)  # 60 wake-ups a second for six nodes, not 120
+        tick_s = min(0.1, self.config.timing.probe_after_s / 2)
         while not self._lost.is_set():
+            if self.liveness_by_caller:  # the acquisition checks at every superframe: nothing to poll here
+                await self._lost.wait()
+                break
             try:
                 async with asyncio.timeout(tick_s):  # no extra task per tick, unlike wait_for
                     await self._lost.wait()
             except TimeoutError:
                 pass
-            if self._lost.is_set():
-                break
-            now = time.monotonic()
-            last = self.counters.last_seen_monotonic or self._running_since
-            silent_s = now - last
-            if silent_s > timing.node_timeout_s:
-                raise CommandError(f"silent for {silent_s:.2f} s (node_timeout_s {timing.node_timeout_s} s)")
-            if silent_s > timing.probe_after_s and now - self._last_probe > timing.probe_after_s:
-                self._last_probe = now
-                self._send(Hello(seq=self._next_seq()))  # the INFO answer proves it is alive
+            if not self._lost.is_set():
+                self.check_liveness(time.monotonic())
         raise CommandError(self._lost_reason or "lost")
+
+    def check_liveness(self, now_monotonic: float) -> None:
+        """A running node silent past `node_timeout_s` is lost; past `probe_after_s` it gets a HELLO
+        (at most one per `probe_after_s`), whose INFO answer proves it is there. Any frame counts."""
+        if self.state is not NodeState.RUNNING or self._lost.is_set():
+            return
+        timing = self.config.timing
+        silent_s = now_monotonic - (self.counters.last_seen_monotonic or self._running_since)
+        if silent_s > timing.node_timeout_s:
+            self._lose(f"silent for {silent_s:.2f} s (node_timeout_s {timing.node_timeout_s} s)")
+        elif silent_s > timing.probe_after_s and now_monotonic - self._last_probe > timing.probe_after_s:
+            self._last_probe = now_monotonic
+            self._send(Hello(seq=self._next_seq()))
 
     def _close_link(self) -> None:
         """Detach the link now; its threads are joined in the executor so the loop never waits."""

@@ -215,6 +215,8 @@ class Acquisition:
                     log.warning("starting without node %d: %s", s.node.id, s.last_error or s.state.value)
         self.clock = SuperframeClock(self.config.period_s)
         self._sf_task = asyncio.create_task(self._superframes(), name="superframes")
+        for s in self.sessions:  # liveness from the superframe tick: no timer of their own per node
+            s.liveness_by_caller = True
 
     async def stop(self) -> None:
         """Stop the superframes and the nodes. Epochs completed meanwhile are still delivered; once
@@ -238,6 +240,8 @@ class Acquisition:
             with contextlib.suppress(asyncio.CancelledError):
                 await self._sf_task
             self._sf_task = None
+        for s in self.sessions:
+            s.liveness_by_caller = False
         # release what is already complete; incomplete superframes at shutdown are dropped
         self._deliver(self.ring.poll(time.monotonic()))
         for s in self.sessions:
@@ -283,6 +287,9 @@ class Acquisition:
                     self.syncs_sent += 1
             loop.call_at(tick.deadline_monotonic + deadline_s + 1e-4, self._poll)
             self._poll()
+            now = time.monotonic()
+            for s in self.sessions:
+                s.check_liveness(now)
 
     def _poll(self) -> None:
         if self.ring.pending:

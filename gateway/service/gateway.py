@@ -103,7 +103,7 @@ class Gateway:
         self.zone_tracker = ZoneTracker()
         self.pipeline = SuperframePipeline(room=self.room, estimator=self.estimator, zones=self.zone_tracker,
                                            latency=self.latency, presence_detection=settings.presence_detection)
-        self.publisher = Publisher(self.bus, self.latency)
+        self.publisher = Publisher(self.bus, self.latency, n_links=len(mesh.links))
         self.worker: SuperframeWorker = SuperframeWorker(self.pipeline.process, self.publisher.deliver)
         # built at start, once the database is open
         self.calibrator: Calibrator | None = None
@@ -253,7 +253,8 @@ class Gateway:
             positions=PositionsHealth(rate_hz=round(self.publisher.rate_hz(), 3), published=self.publisher.published,
                                       seq=latest.position.seq if latest else None),
             inference=InferenceHealth.of(self.worker, self.pipeline.stats, self.publisher.position_ms,
-                                         threads=self.settings.inference_threads),
+                                         threads=self.settings.inference_threads,
+                                         position_complete_ms=self.publisher.position_complete_ms),
             model=self.pipeline.model.describe() if self.pipeline.model else None,
             calibration=ActiveTransform(**transform.to_dict()) if transform else None,
             clients=ClientsHealth(subscribers=len(self.bus.subscribers), dropped_messages=self.bus.dropped_total),

@@ -47,10 +47,14 @@ class InferenceHealth(BaseModel):
     threads: int
     position_ms_p50: float | None = Field(None, description="last report of the superframe -> position handed to the bus")
     position_ms_p99: float | None = None
+    position_complete_ms_p50: float | None = Field(None, description="the same over superframes with every link fresh "
+                                                   "(no wait for a report lost on air)")
+    position_complete_ms_p99: float | None = None
     inline: bool | None = Field(None, description="the model runs inline where epochs arrive (no inference thread)")
 
     @classmethod
-    def of(cls, worker, charts, position_ms: Sequence[float], *, threads: int) -> InferenceHealth:
+    def of(cls, worker, charts, position_ms: Sequence[float], *, threads: int,
+           position_complete_ms: Sequence[float] = ()) -> InferenceHealth:
         """From the superframe worker's `WorkerStats`, the pipeline's `ChartStats` and the
         publisher's last report -> published window."""
         w = worker.stats
@@ -60,7 +64,9 @@ class InferenceHealth(BaseModel):
                    from_emit_ms_p50=percentile_ms(charts.emit_ms, 50), from_emit_ms_p99=percentile_ms(charts.emit_ms, 99),
                    compute_ms_p50=percentile_ms(charts.compute_ms, 50), compute_ms_p99=percentile_ms(charts.compute_ms, 99),
                    threads=threads, position_ms_p50=percentile_ms(position_ms, 50),
-                   position_ms_p99=percentile_ms(position_ms, 99), inline=worker.inline)
+                   position_ms_p99=percentile_ms(position_ms, 99), inline=worker.inline,
+                   position_complete_ms_p50=percentile_ms(position_complete_ms, 50),
+                   position_complete_ms_p99=percentile_ms(position_complete_ms, 99))
 
 
 class ClientsHealth(BaseModel):

@@ -28,7 +28,7 @@ from pcc.gateway.service.zones.service import ZoneService
 
 
 class Publisher:
-    def __init__(self, bus: Bus, latency: LatencyHistograms) -> None:
+    def __init__(self, bus: Bus, latency: LatencyHistograms, *, n_links: int | None = None) -> None:
         self.bus = bus
         self.latency = latency
         self.position_log: PositionLog | None = None  # bound at start, with the database
@@ -38,6 +38,10 @@ class Publisher:
         self._pub_times: deque[float] = deque(maxlen=400)
         # last report -> position handed to the bus, the figure the pipeline is judged by
         self.position_ms: deque[float] = deque(maxlen=LATENCY_WINDOW)
+        # the same for superframes with every one of the mesh's `n_links` links fresh: what the
+        # pipeline costs, without the wait for a report lost on air (released a superframe later)
+        self.n_links = n_links
+        self.position_complete_ms: deque[float] = deque(maxlen=LATENCY_WINDOW)
         self._loop: asyncio.AbstractEventLoop | None = None
         self._loop_thread: int | None = None
         self._outbox: deque[SuperframeOutput] = deque()
@@ -82,7 +86,10 @@ class Publisher:
         now = time.monotonic()
         self._pub_times.append(now)
         self.latency.pipeline.observe(max(0.0, now - position.t_report_mono))
-        self.position_ms.append((now - position.t_report_mono) * 1e3)
+        ms = (now - position.t_report_mono) * 1e3
+        self.position_ms.append(ms)
+        if position.n_links == self.n_links:
+            self.position_complete_ms.append(ms)
         bus = self.bus
         if out.occupancy is not None:
             bus.publish(out.occupancy)
