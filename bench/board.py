@@ -122,21 +122,25 @@ async def _clients(url: str, n: int, seconds: float) -> list[dict]:
 
     async def one() -> dict:
         seq, t_rx, sync_ms, report_ms = [], [], [], []
-        async with connect(url, open_timeout=30, max_queue=256, compression=None) as ws:
-            while (left := t_end - time.monotonic()) > 0:
-                try:
-                    text = await asyncio.wait_for(ws.recv(), timeout=left)
-                except TimeoutError:
-                    break
-                now_mono, now_unix = time.monotonic(), time.time()
-                p = json.loads(text)
-                if p.get("type") != "position":
-                    continue
-                seq.append(p["seq"])
-                t_rx.append(now_mono)
-                sync_ms.append((now_unix - p["t"]) * 1e3)  # t: the superframe's SYNC, Unix seconds
-                report_ms.append((now_mono - p["t_report_mono"]) * 1e3)
-        return {"seq": seq, "t_rx": t_rx, "sync_ms": sync_ms, "report_ms": report_ms}
+        error = None
+        try:
+            async with connect(url, open_timeout=30, max_queue=256, compression=None) as ws:
+                while (left := t_end - time.monotonic()) > 0:
+                    try:
+                        text = await asyncio.wait_for(ws.recv(), timeout=left)
+                    except TimeoutError:
+                        break
+                    now_mono, now_unix = time.monotonic(), time.time()
+                    p = json.loads(text)
+                    if p.get("type") != "position":
+                        continue
+                    seq.append(p["seq"])
+                    t_rx.append(now_mono)
+                    sync_ms.append((now_unix - p["t"]) * 1e3)  # t: the superframe's SYNC, Unix seconds
+                    report_ms.append((now_mono - p["t_report_mono"]) * 1e3)
+        except Exception as exc:  # noqa: BLE001 - a flood's clients time out: what they got still counts
+            error = f"{type(exc).__name__}: {exc}"[:200]
+        return {"seq": seq, "t_rx": t_rx, "sync_ms": sync_ms, "report_ms": report_ms, "error": error}
 
     return await asyncio.gather(*(one() for _ in range(n)))
 
@@ -270,11 +274,13 @@ def flood(base: str, pid: int, n_clients: int, seconds: float, work: Path, proce
     m = measure(pid, base, seconds)
     results = [c for part in clients for c in part.results(120)]
     rates = [len(c["seq"]) / (seconds + 5.0) for c in results]
+    errors = sorted({c["error"].split(";")[0] for c in results if c.get("error")})
     return {"clients": n_clients, "superframes_per_s": m["superframes_per_s"], "skipped_syncs": m["skipped_syncs"],
             "nodes_lost": m["nodes_lost"], "cpu_fraction": m["cpu_fraction"],
             "acquisition_cpu_ms_per_superframe": m["acquisition_cpu_ms_per_superframe"],
             "positions_published_per_s": m["positions_per_s"], "position_log_rows_per_s": m["position_log_rows_per_s"],
             "client_positions_per_s_mean": round(float(np.mean(rates)), 2) if rates else 0.0,
+            "clients_closed_early": sum(1 for c in results if c.get("error")), "client_errors": errors[:3],
             "loadavg": m["loadavg"]}
 
 
@@ -344,6 +350,9 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--flood", type=int, default=int(env_s("BOARD_FLOOD_CLIENTS", 500)),
                     help="then this many WebSocket clients at once (0: none)")
     ap.add_argument("--work", type=Path, default=REPO / "build" / "board")
+    ap.add_argument("--phases", default="shipped,network,paper,flood",
+                    help="comma-separated subset of shipped, network, paper, flood (the others are kept from an "
+                         "earlier run of the same commit in WORK/figures.json)")
     args = ap.parse_args(argv)
     q = 0.1 if args.quick else 1.0
     free_s, quota_s = env_s("BOARD_FREE_S", 60) * q, env_s("BOARD_QUOTA_S", 120) * q
@@ -353,6 +362,12 @@ def main(argv: list[str] | None = None) -> dict:
     model = find_default_model()
     assert model is not None, "no shipped model in models/pretrained (make model)"
     figures: dict = {"commit": commit(), "cpu_count": os.cpu_count(), "ws_clients": n_clients}
+    phases = set(args.phases.split(","))
+    kept = args.work / "figures.json"
+    if phases != {"shipped", "network", "paper", "flood"} and kept.exists():
+        earlier = json.loads(kept.read_text())
+        if earlier.get("commit") == figures["commit"]:
+            figures |= {k: v for k, v in earlier.items() if k not in ("targets",)}
     broker = Mosquitto(args.work).start()
     emu, urls = start_emulator()
     try:
@@ -362,40 +377,44 @@ def main(argv: list[str] | None = None) -> dict:
                                                    profile_s=args.profile, label="profile")
             print(json.dumps(figures, default=_plain))
             return figures
-        figures["shipped"] = run_gateway_phase(model, args.work, urls=urls, mqtt_url=broker.url, free_s=free_s,
-                                               quota_s=quota_s, rss_after_s=rss_after_s, n_clients=n_clients)
-        save(figures, args.work / "figures.json")
-        if args.flood:  # a gateway of its own: the flood's buffers stay out of the RSS figure
-            figures["flood"] = run_gateway_phase(model, args.work, urls=urls, mqtt_url=broker.url, free_s=0, quota_s=0,
-                                                 rss_after_s=0, n_clients=n_clients, label="flood",
-                                                 flood_clients=args.flood, flood_s=env_s("BOARD_FLOOD_S", 30) * q)["flood"]
+        if "shipped" in phases:
+            figures["shipped"] = run_gateway_phase(model, args.work, urls=urls, mqtt_url=broker.url, free_s=free_s,
+                                                   quota_s=quota_s, rss_after_s=rss_after_s, n_clients=n_clients)
+            save(figures, kept)
         if args.live_only:
             print(json.dumps(figures, default=_plain))
             return figures
-        figures["network"] = network_figures(model, args.work)
-        save(figures, args.work / "figures.json")
-        if not args.no_paper:
+        if "network" in phases:
+            figures["network"] = network_figures(model, args.work)
+            save(figures, kept)
+        if "paper" in phases and not args.no_paper:
             for name, path in paper_models(model, args.work).items():
                 figures[name] = run_gateway_phase(path, args.work, urls=urls, mqtt_url=broker.url, free_s=0,
                                                   quota_s=env_s("BOARD_PAPER_S", 60) * q, rss_after_s=0,
                                                   n_clients=n_clients, label=name)
-                save(figures, args.work / "figures.json")
+                save(figures, kept)
+        if "flood" in phases and args.flood:  # a gateway of its own: the flood's buffers stay out of the RSS figure
+            figures["flood"] = run_gateway_phase(model, args.work, urls=urls, mqtt_url=broker.url, free_s=0, quota_s=0,
+                                                 rss_after_s=0, n_clients=n_clients, label="flood",
+                                                 flood_clients=args.flood, flood_s=env_s("BOARD_FLOOD_S", 30) * q)["flood"]
+            save(figures, kept)
     finally:
         emu.stop()
         broker.stop()
-    free, quota = figures["shipped"].get("unconstrained", {}), figures["shipped"].get("quota", {})
+    shipped, network = figures.get("shipped", {}), figures.get("network", {})
+    free, quota = shipped.get("unconstrained", {}), shipped.get("quota", {})
     figures["targets"] = {
         "cpu_fraction_le_0.10": free.get("cpu_fraction", 1) <= 0.10,
         "acquisition_ms_le_1": free.get("acquisition_cpu_ms_per_superframe", 9) <= 1.0,
         "quota_positions_ge_39.5_every_10s": quota.get("positions_per_s_min_10s", 0) >= 39.5,
         "quota_lost_le_0.5pct": quota.get("superframes_lost_fraction", 1) <= 0.005,
         "position_p99_le_paced_p99_plus_1ms": (free.get("position_ms_p99") or 99)
-        <= figures["network"]["paced_ms_p99"] + 1.0,
+        <= network.get("paced_ms_p99", -9) + 1.0,
         "complete_position_p99_le_paced_p99_plus_1ms": (free.get("position_complete_ms_p99") or 99)
-        <= figures["network"]["paced_ms_p99"] + 1.0,
-        "replay_ge_0.5_bare": figures["network"]["replay_over_bare"] >= 0.5,
-        "rss_le_160_mb": figures["shipped"].get("rss_mb", 999) <= 160,
-        "no_node_lost": figures["shipped"].get("nodes_lost_total", 1) == 0,
+        <= network.get("paced_ms_p99", -9) + 1.0,
+        "replay_ge_0.5_bare": network.get("replay_over_bare", 0) >= 0.5,
+        "rss_le_160_mb": shipped.get("rss_mb", 999) <= 160,
+        "no_node_lost": shipped.get("nodes_lost_total", 1) == 0,
         "flood_no_node_lost": figures.get("flood", {}).get("nodes_lost", 0) == 0,
     }
     save(figures, args.work / "figures.json")

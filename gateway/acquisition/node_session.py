@@ -43,6 +43,7 @@ from pcc.gateway.acquisition.settings import MeshConfig, NodeConfig
 from pcc.gateway.acquisition.tdma import SlotTable
 
 log = logging.getLogger(__name__)
+LOST_LOG_EVERY_S = 10.0  # the same failure of a node that cannot come back is logged at most this often
 
 
 class NodeState(enum.StrEnum):
@@ -159,6 +160,8 @@ class NodeSession:
         # True while the acquisition calls `check_liveness` at every superframe; until then (and for
         # a session on its own) `_watch` polls ten times a second
         self.liveness_by_caller = False
+        self._lost_streak = 0  # failures since the node last ran
+        self._lost_logged, self._lost_logged_t, self._lost_unlogged = "", 0.0, 0
 
     # -- state ------------------------------------------------------------------------------
     def _set_state(self, state: NodeState) -> None:
@@ -203,6 +206,7 @@ class NodeSession:
                     await self._connect()
                     await self._configure()
                     self._set_state(NodeState.RUNNING)
+                    self._lost_streak = 0
                     self.backoff.reset()
                     self.last_error = None
                     await self._watch()
@@ -219,13 +223,25 @@ class NodeSession:
             self._pending.clear()
 
     def _mark_lost(self, reason: str) -> None:
+        """Lost, or a reconnection that failed: one warning (and the frame dump at INFO) for the
+        first failure of a streak; the same failure again within LOST_LOG_EVERY_S is counted and
+        said in the next warning, so a node that cannot come back (no descriptor left: EMFILE; a
+        refused connection) logs a line every few seconds, not one per try."""
         if self.state is not NodeState.LOST:
             self.counters.lost_events += 1
         self.last_error = reason
-        log.warning("node %d (%s) lost: %s", self.node.id, self.node.url, reason)
-        self.frame_log.event(time.monotonic(), f"declared lost: {reason}")
-        if log.isEnabledFor(logging.INFO):
-            log.info("%s", self.serial_dump())
+        now = time.monotonic()
+        self.frame_log.event(now, f"declared lost: {reason}")
+        repeat = self._lost_streak > 0 and reason == self._lost_logged and now - self._lost_logged_t < LOST_LOG_EVERY_S
+        self._lost_streak += 1
+        if repeat:
+            self._lost_unlogged += 1
+        else:
+            more = f" (and {self._lost_unlogged} more tries since)" if self._lost_unlogged else ""
+            log.warning("node %d (%s) lost: %s%s", self.node.id, self.node.url, reason, more)
+            if self._lost_streak == 1 and log.isEnabledFor(logging.INFO):
+                log.info("%s", self.serial_dump())
+            self._lost_logged, self._lost_logged_t, self._lost_unlogged = reason, now, 0
         self._set_state(NodeState.LOST)
 
     def serial_dump(self) -> str:

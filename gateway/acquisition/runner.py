@@ -31,6 +31,7 @@ import contextlib
 import inspect
 import logging
 import operator
+import os
 import threading
 import time
 from collections.abc import Awaitable, Callable
@@ -170,6 +171,7 @@ class Acquisition:
         """The acquisition's thread: its own event loop until `_end_thread` stops it."""
         asyncio.set_event_loop(loop)
         name_os_thread("pcc-acquisition")
+        self._set_priority(self.config.timing.thread_nice)
         with contextlib.suppress(OSError, AttributeError):
             self._cpu_clock = time.pthread_getcpuclockid(threading.get_ident())
         try:
@@ -183,6 +185,16 @@ class Acquisition:
                 loop.run_until_complete(asyncio.gather(*pending, return_exceptions=True))
             loop.run_until_complete(loop.shutdown_default_executor())
             loop.close()
+
+    @staticmethod
+    def _set_priority(nice: int | None) -> None:
+        """`timing.thread_nice` for the calling thread alone (Linux schedules threads one by one)."""
+        if nice is None:
+            return
+        try:
+            os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), nice)
+        except (OSError, AttributeError) as exc:
+            log.warning("acquisition thread: nice %d refused (%s); it runs at the process's priority", nice, exc)
 
     async def _end_thread(self) -> None:
         thread, loop = self._thread, self._loop

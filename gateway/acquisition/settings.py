@@ -152,6 +152,10 @@ class TimingConfig(_Frozen):
     reconnect_backoff_max_s: float = Field(default=0.8, gt=0)
     hold_frames: int = Field(default=3, ge=0, le=255, description="superframes a missing link keeps its last CIR")
     ring_capacity: int = Field(default=16, ge=4, le=4096)
+    thread_nice: int | None = Field(
+        default=None, ge=-20, le=19,
+        description="nice value of the acquisition's thread alone (Linux); below 0 needs CAP_SYS_NICE (root); on a "
+                    "shared box, ahead of the serving threads and other processes. None: as the process")
 
     @model_validator(mode="after")
     def _backoff_order(self) -> TimingConfig:

@@ -162,3 +162,63 @@ def test_acquisition_against_six_peers(peers):
     assert h.superframe.rate_hz == pytest.approx(40 * sent, abs=1.5)
     assert all(n.state == "running" for n in h.nodes)
     assert h.link("0-4").reports >= 70 * sent and h.node(4).reports_per_s == pytest.approx(160 * sent, rel=0.1)
+
+
+def test_a_node_that_cannot_reconnect_for_want_of_descriptors_logs_a_line_not_a_flood(peers, caplog):
+    """Issue 27: 1,100 idle connections took every descriptor and a node's reconnects met EMFILE.
+    Each failed try is one LinkError, not a traceback; the same failure is logged once in
+    LOST_LOG_EVERY_S; once descriptors are free again the node comes back by itself."""
+    import logging
+    import os
+    import resource
+
+    peer = peers(0)
+    cfg = one_node_config(peer.url)
+    soft, hard = resource.getrlimit(resource.RLIMIT_NOFILE)
+    marks: dict[str, float] = {}
+    filler: list[int] = []
+
+    def exhaust() -> None:  # and again at every poll: a descriptor the lost link frees is taken at once, as a flood's would be
+        if not filler:
+            resource.setrlimit(resource.RLIMIT_NOFILE, (len(os.listdir("/proc/self/fd")) + 8, hard))
+        try:
+            while True:
+                filler.append(os.open(os.devnull, os.O_RDONLY))
+        except OSError:
+            pass
+
+    def release() -> None:
+        for fd in filler:
+            os.close(fd)
+        filler.clear()
+        resource.setrlimit(resource.RLIMIT_NOFILE, (soft, hard))
+
+    def until(s) -> bool:
+        now = time.monotonic()
+        if s.state is NodeState.RUNNING and "mute" not in marks:
+            exhaust()
+            peer.mute = True  # silent: lost, then reconnects that need a new socket
+            marks["mute"] = now
+        elif "mute" in marks and "release" not in marks and now - marks["mute"] < 3.0:
+            exhaust()
+        elif "mute" in marks and "release" not in marks:
+            release()
+            peer.mute = False
+            marks["release"] = now
+        elif "release" in marks and s.state is NodeState.RUNNING:
+            marks["back"] = now
+            return True
+        return False
+
+    try:
+        with caplog.at_level(logging.WARNING, logger="pcc.gateway.acquisition"):
+            s = asyncio.run(run_session(cfg, until, timeout_s=10.0))
+    finally:
+        release()
+    lost_lines = [r for r in caplog.records if "lost:" in r.getMessage()]
+    emfile = [r for r in lost_lines if "Too many open files" in r.getMessage() or "Errno 24" in r.getMessage()]
+    assert "back" in marks, (s.last_error, [r.getMessage() for r in lost_lines])
+    assert marks["back"] - marks["release"] < 2.0
+    assert s.counters.connect_failures >= 3 and emfile  # it tried, and said why
+    assert len(lost_lines) <= 3, [r.getMessage() for r in lost_lines]  # silent, then EMFILE once (or twice)
+    assert not any(r.exc_info for r in caplog.records)
