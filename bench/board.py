@@ -219,7 +219,13 @@ def run_gateway_phase(model: Path, work: Path, *, urls: list[str], mqtt_url: str
                       rss_after_s: float, n_clients: int, profile_s: float = 0.0, label: str = "shipped",
                       flood_clients: int = 0, flood_s: float = 30.0) -> dict:
     data = work / f"data-{label}"
-    gw, base = start_gateway(urls, model, data, extra=["--mqtt-url", mqtt_url])
+    extra = ["--mqtt-url", mqtt_url]
+    nice = os.environ.get("BOARD_THREAD_NICE")
+    if nice:  # the acquisition thread's own priority (timing.thread_nice), from a config file
+        conf = work / "board.toml"
+        conf.write_text(f"[mesh.timing]\nthread_nice = {int(nice)}\n")
+        extra += ["--config", str(conf)]
+    gw, base = start_gateway(urls, model, data, extra=extra)
     pid = gw.proc.pid
     t_started = time.monotonic()
     out: dict = {}
@@ -361,9 +367,10 @@ def main(argv: list[str] | None = None) -> dict:
     args.work.mkdir(parents=True, exist_ok=True)
     model = find_default_model()
     assert model is not None, "no shipped model in models/pretrained (make model)"
-    figures: dict = {"commit": commit(), "cpu_count": os.cpu_count(), "ws_clients": n_clients}
+    figures: dict = {"commit": commit(), "cpu_count": os.cpu_count(), "ws_clients": n_clients,
+                     "acquisition_thread_nice": int(os.environ["BOARD_THREAD_NICE"]) if os.environ.get("BOARD_THREAD_NICE") else None}
     phases = set(args.phases.split(","))
-    kept = args.work / "figures.json"
+    kept = args.work / ("figures.json" if not os.environ.get("BOARD_THREAD_NICE") else "figures-nice.json")
     if phases != {"shipped", "network", "paper", "flood"} and kept.exists():
         earlier = json.loads(kept.read_text())
         if earlier.get("commit") == figures["commit"]:
