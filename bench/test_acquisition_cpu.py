@@ -2,8 +2,8 @@
 
     make bench   (or: .venv/bin/python -m pytest -q -m slow -s bench/test_acquisition_cpu.py)
 
-The emulator runs in its own process, so this process's CPU time (event loop, reader and writer
-threads, decoding, alignment, ring buffer) is the gateway's acquisition. PCC_BENCH_CPU_S sets the
+The emulator runs in its own process, so this process's CPU time (the acquisition's thread with its
+event loop, links, decoding, ring buffer; the caller's idle loop) is the gateway's acquisition. PCC_BENCH_CPU_S sets the
 length (default 60 s).
 """
 
@@ -53,7 +53,9 @@ def test_acquisition_cpu_at_40_hz():
     print(
         f"\nacquisition CPU: {100 * cpu_frac:.1f} % of one core at {rate_hz:.2f} epochs/s "
         f"({reports_s:.0f} reports/s, {1e6 * cpu_frac / rate_hz:.0f} us of CPU per superframe) over {DURATION_S:.0f} s; "
-        f"skipped superframes {h.superframe.skipped_superframes}, SYNC lateness p99 {h.superframe.sync_lateness_ms_p99:.2f} ms"
+        f"skipped superframes {h.superframe.skipped_superframes}, SYNC lateness p99 {h.superframe.sync_lateness_ms_p99:.2f} ms; "
+        f"the acquisition thread's own clock since start: {1e3 * h.superframe.acquisition_cpu_s / max(1, h.superframe.epochs):.3f} ms "
+        "a superframe"
     )
     assert rate_hz == pytest.approx(40.0, abs=0.5)
     # 7.7 % on the first development host; 19.5-23 % on this wave's last one (AMD EPYC VM), where

@@ -7,6 +7,7 @@ import contextlib
 import json
 import signal
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -56,11 +57,23 @@ async def _record(config, out_path: Path, seconds: float, chunk_frames: int, qui
         with contextlib.suppress(NotImplementedError, RuntimeError):
             loop.add_signal_handler(sig, stop.set)
     t0 = time.monotonic()
+    made: list[EpochRecorder] = []
+    making = threading.Lock()
+
+    def recorder_made() -> EpochRecorder:
+        with making:
+            if not made:
+                made.append(EpochRecorder(out_path, config, chunk_frames=chunk_frames))
+            return made[0]
+
+    def record(epoch) -> None:  # the first epoch makes the file: none is made if no node comes up
+        (made[0] if made else recorder_made()).write(epoch)
+
+    # listening before the superframes start (in the acquisition's thread): the first cannot slip past
+    acq.add_listener(record)
     try:
         await acq.start()  # raises UserError, before any file is made, if no node comes up
-        # No await between start() and add_listener: the first superframe cannot slip past.
-        recorder = EpochRecorder(out_path, config, chunk_frames=chunk_frames)
-        acq.add_listener(recorder.write)
+        recorder_made()  # the nodes run: the file exists from now on, with or without a superframe in it
         t0 = time.monotonic()
         while not stop.is_set():
             left = seconds - (time.monotonic() - t0)
@@ -68,7 +81,8 @@ async def _record(config, out_path: Path, seconds: float, chunk_frames: int, qui
                 break
             with contextlib.suppress(TimeoutError):
                 await asyncio.wait_for(stop.wait(), timeout=min(1.0, left))
-            if not quiet:
+            recorder = made[0] if made else None
+            if not quiet and recorder is not None:
                 h = acq.health().superframe
                 up = sum(n.state == "running" for n in acq.health().nodes)
                 print(
@@ -78,6 +92,7 @@ async def _record(config, out_path: Path, seconds: float, chunk_frames: int, qui
                 )  # fmt: skip
     finally:
         await acq.stop()
+        recorder = made[0] if made else None
         if recorder is not None:
             recorder.close()
         if not quiet:

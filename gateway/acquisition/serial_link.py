@@ -1,16 +1,17 @@
-"""One node's byte stream: a pyserial port opened with `serial_for_url`, read on the loop, written off it.
+"""One node's byte stream: a pyserial port opened with `serial_for_url`, read and written on its loop.
 
 `/dev/ttyACM0`, a pty path and `socket://127.0.0.1:7000` take exactly the same path: the port is
-opened non-blocking (timeout 0) and the event loop watches its file descriptor (`add_reader`):
-when bytes arrive they are read at once (a non-blocking read of what is there), fed to the
-protocol's StreamDecoder, and the decoded messages go to the node's session in the same callback.
-An earlier design read in one thread per node and handed each chunk over with
-`call_soon_threadsafe`: a self-pipe write, a wake-up and a GIL switch per chunk, six readers
-contending for the GIL with the loop. Reading on the loop removes that hand-over and six threads;
-measured live it left the median latency from last report to position where it was (1.3 ms, set
-by the frame's own work, docs/api.md "Hot path") and lowered its p99 (2.5 -> 1.9 ms, one run
-each). A URL handler without a descriptor still gets a reader thread that polls. A writer thread drains a bounded queue, so a node that stops
-reading can never block the event loop; what does not fit is dropped and counted.
+opened non-blocking and the acquisition's event loop (its own thread, `runner.py`) watches its
+descriptor (`add_reader`): when bytes arrive, one `os.read` takes what is there and the protocol's
+StreamDecoder checks the frames. A CIR report's payload goes, in place, to the session's fast path
+(`on_cir_payload`: no message object); other messages go to the session in the same callback.
+Frames to the node are written with `os.write` at once; what the port does not take yet waits in
+a bounded buffer that the loop writes when the port can take more (`add_writer`), so a node that
+stops reading can never block the loop; what does not fit is dropped and counted. Earlier designs
+read in a thread per node (a hand-over per chunk), then on the service's loop with a writer thread
+per node (a queue, a condition and a GIL hand-over per SYNC): docs/performance.md has the
+measurements. A URL handler without a descriptor still gets a reader thread that polls and a
+writer thread.
 
 The link does not reconnect by itself: it reports its failure once (`on_error`) and the node's
 session decides when to try again (with back-off) and re-runs the handshake.
@@ -18,7 +19,7 @@ session decides when to try again (with back-off) and re-runs the handshake.
 Every frame each way also goes into a `FrameLog` (Klipper's `dump_debug`): a bounded record of
 the last frames sent and received, with their monotonic times, that costs a deque append per
 chunk while all is well and is formatted only when someone asks (a node declared lost, the
-health/debug API).
+health/debug API). Frames the fast path took are kept as their bytes and decoded for the dump.
 """
 
 from __future__ import annotations
