@@ -43,6 +43,7 @@ from pcc.gateway.acquisition.settings import MeshConfig, NodeConfig
 from pcc.gateway.acquisition.tdma import SlotTable
 
 log = logging.getLogger(__name__)
+LOST_LOG_EVERY_S = 10.0  # the same failure of a node that cannot come back is logged at most this often
 
 
 class NodeState(enum.StrEnum):
@@ -130,8 +131,10 @@ class NodeSession:
         *,
         on_report: Callable[[NodeSession, CirReport, float], None],
         on_state: Callable[[NodeSession, NodeState], None] | None = None,
+        on_cir_payload: Callable[[NodeSession, memoryview, int, int, float], bool] | None = None,
     ) -> None:
         self.node = node
+        self._on_cir = on_cir_payload
         self.config = config
         self.table = table
         self._on_report = on_report
@@ -154,6 +157,11 @@ class NodeSession:
         self.running_event = asyncio.Event()  # set while RUNNING
         self._handlers = handler_table(self)
         self.frame_log = FrameLog()  # the last frames each way, across reconnects (serial_dump)
+        # True while the acquisition calls `check_liveness` at every superframe; until then (and for
+        # a session on its own) `_watch` polls ten times a second
+        self.liveness_by_caller = False
+        self._lost_streak = 0  # failures since the node last ran
+        self._lost_logged, self._lost_logged_t, self._lost_unlogged = "", 0.0, 0
 
     # -- state ------------------------------------------------------------------------------
     def _set_state(self, state: NodeState) -> None:
@@ -198,6 +206,7 @@ class NodeSession:
                     await self._connect()
                     await self._configure()
                     self._set_state(NodeState.RUNNING)
+                    self._lost_streak = 0
                     self.backoff.reset()
                     self.last_error = None
                     await self._watch()
@@ -214,13 +223,25 @@ class NodeSession:
             self._pending.clear()
 
     def _mark_lost(self, reason: str) -> None:
+        """Lost, or a reconnection that failed: one warning (and the frame dump at INFO) for the
+        first failure of a streak; the same failure again within LOST_LOG_EVERY_S is counted and
+        said in the next warning, so a node that cannot come back (no descriptor left: EMFILE; a
+        refused connection) logs a line every few seconds, not one per try."""
         if self.state is not NodeState.LOST:
             self.counters.lost_events += 1
         self.last_error = reason
-        log.warning("node %d (%s) lost: %s", self.node.id, self.node.url, reason)
-        self.frame_log.event(time.monotonic(), f"declared lost: {reason}")
-        if log.isEnabledFor(logging.INFO):
-            log.info("%s", self.serial_dump())
+        now = time.monotonic()
+        self.frame_log.event(now, f"declared lost: {reason}")
+        repeat = self._lost_streak > 0 and reason == self._lost_logged and now - self._lost_logged_t < LOST_LOG_EVERY_S
+        self._lost_streak += 1
+        if repeat:
+            self._lost_unlogged += 1
+        else:
+            more = f" (and {self._lost_unlogged} more tries since)" if self._lost_unlogged else ""
+            log.warning("node %d (%s) lost: %s%s", self.node.id, self.node.url, reason, more)
+            if self._lost_streak == 1 and log.isEnabledFor(logging.INFO):
+                log.info("%s", self.serial_dump())
+            self._lost_logged, self._lost_logged_t, self._lost_unlogged = reason, now, 0
         self._set_state(NodeState.LOST)
 
     def serial_dump(self) -> str:
@@ -241,6 +262,7 @@ class NodeSession:
             loop=loop,
             on_messages=self._on_messages,
             on_error=on_error,
+            on_cir_payload=self._on_cir_payload if self._on_cir is not None else None,
             frame_log=self.frame_log,
         )
         try:
@@ -285,25 +307,32 @@ class NodeSession:
         await self._command(lambda s: Start(seq=s))
 
     async def _watch(self) -> None:
-        timing = self.config.timing
-        tick_s = min(0.05, timing.probe_after_s / 2)
+        tick_s = min(0.1, self.config.timing.probe_after_s / 2)
         while not self._lost.is_set():
+            if self.liveness_by_caller:  # the acquisition checks at every superframe: nothing to poll here
+                await self._lost.wait()
+                break
             try:
                 async with asyncio.timeout(tick_s):  # no extra task per tick, unlike wait_for
                     await self._lost.wait()
             except TimeoutError:
                 pass
-            if self._lost.is_set():
-                break
-            now = time.monotonic()
-            last = self.counters.last_seen_monotonic or self._running_since
-            silent_s = now - last
-            if silent_s > timing.node_timeout_s:
-                raise CommandError(f"silent for {silent_s:.2f} s (node_timeout_s {timing.node_timeout_s} s)")
-            if silent_s > timing.probe_after_s and now - self._last_probe > timing.probe_after_s:
-                self._last_probe = now
-                self._send(Hello(seq=self._next_seq()))  # the INFO answer proves it is alive
+            if not self._lost.is_set():
+                self.check_liveness(time.monotonic())
         raise CommandError(self._lost_reason or "lost")
+
+    def check_liveness(self, now_monotonic: float) -> None:
+        """A running node silent past `node_timeout_s` is lost; past `probe_after_s` it gets a HELLO
+        (at most one per `probe_after_s`), whose INFO answer proves it is there. Any frame counts."""
+        if self.state is not NodeState.RUNNING or self._lost.is_set():
+            return
+        timing = self.config.timing
+        silent_s = now_monotonic - (self.counters.last_seen_monotonic or self._running_since)
+        if silent_s > timing.node_timeout_s:
+            self._lose(f"silent for {silent_s:.2f} s (node_timeout_s {timing.node_timeout_s} s)")
+        elif silent_s > timing.probe_after_s and now_monotonic - self._last_probe > timing.probe_after_s:
+            self._last_probe = now_monotonic
+            self._send(Hello(seq=self._next_seq()))
 
     def _close_link(self) -> None:
         """Detach the link now; its threads are joined in the executor so the loop never waits."""
@@ -382,6 +411,17 @@ class NodeSession:
             handler = handlers.get(type(m))
             if handler is not None:  # commands echoed back have none: any frame is a sign of life
                 handler(m, t_read)
+
+    def _on_cir_payload(self, view: memoryview, offset: int, length: int, t_read: float) -> bool:
+        """A CIR_REPORT's payload in place (the fast path, `on_cir_payload`): True when it was taken;
+        False and the codec decodes it into a `CirReport` for `on_cir_report` instead."""
+        if not self._on_cir(self, view, offset, length, t_read):
+            return False
+        c = self.counters
+        c.frames += 1
+        c.reports += 1
+        c.last_seen_monotonic = t_read
+        return True
 
     # handlers, found by registry.handler_table: on_<message name>(message, t_read_monotonic)
     def on_cir_report(self, report: CirReport, t_read: float) -> None:

@@ -145,12 +145,14 @@ def test_acquisition_against_six_peers(peers):
         h = acq.health()
         dumps = acq.serial_dump()
         await acq.stop()
-        return h, dumps, acq.health().superframe.skipped_superframes
+        # superframes run in the acquisition's thread: from its start to its stop, which the
+        # caller's loop sees a scheduling delay after each (long on a loaded host)
+        return h, dumps, acq.health().superframe.skipped_superframes, time.monotonic() - acq.clock.origin_monotonic
 
-    h, dumps, skipped = asyncio.run(go())
+    h, dumps, skipped, ran_s = asyncio.run(go())
     assert sorted(dumps) == list(range(6)) and dumps[4].startswith("node 4 (")
     assert "rx  CIR_REPORT superframe_seq=" in dumps[4] and "tx  SYNC superframe_seq=" in dumps[4]
-    assert 70 <= len(epochs) + skipped <= 82
+    assert 70 <= len(epochs) + skipped <= 40 * ran_s + 1, (len(epochs), skipped, ran_s)
     assert sum(e.complete for e in epochs) >= len(epochs) - 2
     # in order, none twice; a gap only where the loop woke a whole period late and skipped a SYNC
     # (counted; a fresh CI machine stalled 0.2 s once, skipping 8)
@@ -160,3 +162,63 @@ def test_acquisition_against_six_peers(peers):
     assert h.superframe.rate_hz == pytest.approx(40 * sent, abs=1.5)
     assert all(n.state == "running" for n in h.nodes)
     assert h.link("0-4").reports >= 70 * sent and h.node(4).reports_per_s == pytest.approx(160 * sent, rel=0.1)
+
+
+def test_a_node_that_cannot_reconnect_for_want_of_descriptors_logs_a_line_not_a_flood(peers, caplog):
+    """Issue 27: 1,100 idle connections took every descriptor and a node's reconnects met EMFILE.
+    Each failed try is one LinkError, not a traceback; the same failure is logged once in
+    LOST_LOG_EVERY_S; once descriptors are free again the node comes back by itself."""
+    import logging
+    import os
+    import resource
+
+    peer = peers(0)
+    cfg = one_node_config(peer.url)
+    soft, hard = resource.getrlimit(resource.RLIMIT_NOFILE)
+    marks: dict[str, float] = {}
+    filler: list[int] = []
+
+    def exhaust() -> None:  # and again at every poll: a descriptor the lost link frees is taken at once, as a flood's would be
+        if not filler:
+            resource.setrlimit(resource.RLIMIT_NOFILE, (len(os.listdir("/proc/self/fd")) + 8, hard))
+        try:
+            while True:
+                filler.append(os.open(os.devnull, os.O_RDONLY))
+        except OSError:
+            pass
+
+    def release() -> None:
+        for fd in filler:
+            os.close(fd)
+        filler.clear()
+        resource.setrlimit(resource.RLIMIT_NOFILE, (soft, hard))
+
+    def until(s) -> bool:
+        now = time.monotonic()
+        if s.state is NodeState.RUNNING and "mute" not in marks:
+            exhaust()
+            peer.mute = True  # silent: lost, then reconnects that need a new socket
+            marks["mute"] = now
+        elif "mute" in marks and "release" not in marks and now - marks["mute"] < 3.0:
+            exhaust()
+        elif "mute" in marks and "release" not in marks:
+            release()
+            peer.mute = False
+            marks["release"] = now
+        elif "release" in marks and s.state is NodeState.RUNNING:
+            marks["back"] = now
+            return True
+        return False
+
+    try:
+        with caplog.at_level(logging.WARNING, logger="pcc.gateway.acquisition"):
+            s = asyncio.run(run_session(cfg, until, timeout_s=10.0))
+    finally:
+        release()
+    lost_lines = [r for r in caplog.records if "lost:" in r.getMessage()]
+    emfile = [r for r in lost_lines if "Too many open files" in r.getMessage() or "Errno 24" in r.getMessage()]
+    assert "back" in marks, (s.last_error, [r.getMessage() for r in lost_lines])
+    assert marks["back"] - marks["release"] < 2.0
+    assert s.counters.connect_failures >= 3 and emfile  # it tried, and said why
+    assert len(lost_lines) <= 3, [r.getMessage() for r in lost_lines]  # silent, then EMFILE once (or twice)
+    assert not any(r.exc_info for r in caplog.records)
