@@ -226,7 +226,11 @@ def test_the_calibration_workflow_changes_the_positions_served(live):
         spots.nth(i).locator("input.spot-y").dispatch_event("change")
     assert "preview: rmse" in page.inner_text("#cal-fit")
     page.click("#cal-apply")
-    page.wait_for_function("document.getElementById('cal-msg').textContent.includes('applied')", timeout=5_000)
+    applied = "document.getElementById('cal-msg').textContent.includes('applied')"
+    page.wait_for_function(f"{applied} || document.querySelector('#token-dialog[open]') !== null", timeout=10_000)
+    if page.locator("#token-dialog[open]").count():  # run alone: the zone test did not give the token yet
+        give_token(page, TOKEN)
+    page.wait_for_function(applied, timeout=10_000)
     assert page.locator("#cal-spots .res", has_text="residual").count() == 4
     cal = httpx.get(base + "/calibration").json()
     first = cal["active"]
