@@ -208,6 +208,8 @@ def test_the_calibration_workflow_changes_the_positions_served(live):
     spots = page.locator("#cal-spots li")
     assert spots.count() == 4
     for i in range(4):
+        if i:  # the walker does not stand at the spots: captures back to back would lie on one straight
+            time.sleep(2.0)  # stretch of the walk, which an affine fit refuses (collinear room points)
         spots.nth(i).locator("button.capture").click()
         page.wait_for_function(f"document.querySelectorAll('#cal-spots li')[{i}].dataset.tEnd !== undefined",
                                timeout=5_000)
