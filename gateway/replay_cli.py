@@ -40,7 +40,10 @@ def _speed(value: str) -> float | None:
 
 async def replay_recording(path: Path, model_dir: Path | None, speed: float | None, *, quiet: bool = True,
                            smoothing: bool = False, limit_frames: int | None = None,
-                           empty_room_s: float | None = None) -> dict:
+                           empty_room_s: float | None = None, data_dir: Path | None = None,
+                           presence_out: dict[int, bool | None] | None = None) -> dict:
+    """`data_dir`: the gateway's state directory (the empty rooms it keeps), used and kept; by
+    default a temporary one. `presence_out`: filled with each superframe's `present` by seq."""
     from pcc.dataset import read_meta, read_recording
     from pcc.gateway.acquisition.recorder import recording_diag
     from pcc.gateway.acquisition.recording_source import RecordingSource
@@ -66,8 +69,8 @@ async def replay_recording(path: Path, model_dir: Path | None, speed: float | No
     del rec_for_truth
 
     with tempfile.TemporaryDirectory(prefix="pcc-replay-") as tmp:
-        settings = ServeSettings(data_dir=Path(tmp), model_dir=Path(model_dir), position_log=False, smoothing=smoothing,
-                                 ws_queue_size=100_000, health_interval_s=1.0)
+        settings = ServeSettings(data_dir=Path(data_dir or tmp), model_dir=Path(model_dir), position_log=False,
+                                 smoothing=smoothing, ws_queue_size=100_000, health_interval_s=1.0)
         store = await asyncio.to_thread(Store, f"sqlite:///{tmp}/replay.db")
         switch_interval_s = sys.getswitchinterval()
         sys.setswitchinterval(settings.gil_switch_interval_s)  # as `pcc serve` runs (gateway/cli.py)
@@ -85,7 +88,7 @@ async def replay_recording(path: Path, model_dir: Path | None, speed: float | No
         gateway = Gateway(settings, mesh, store=store, source_factory=recording)
         latencies: list[float] = []
         positions: dict[int, tuple[float | None, float | None]] = {}
-        present: dict[int, bool] = {}
+        present: dict[int, bool | None] = {} if presence_out is None else presence_out
 
         async def consume(sub) -> None:
             while True:
@@ -135,6 +138,9 @@ async def replay_recording(path: Path, model_dir: Path | None, speed: float | No
         "calibrated": gateway.estimator.transform is not None,
         # complex_residual models: whose empty room was subtracted at the end ("model": the training day's)
         "chart_background": gateway.model.background_source,
+        # empty rooms given up because they did not fit the receiver noise (docs/presence.md)
+        "presence_relearns": gateway.room.detector.relearns,
+        "presence_relearn_reason": gateway.room.detector.problem,
     }
     seqs = np.array(sorted(positions))
     # seq of a replayed frame = its index in the recording (unless the file stores `seq`)
@@ -142,9 +148,11 @@ async def replay_recording(path: Path, model_dir: Path | None, speed: float | No
     if truth_present is not None and len(seqs):
         from pcc.runtime.presence import presence_metrics
 
-        said = np.array([present[s] for s in seqs])
-        m = presence_metrics(truth_present[idx], said, rate_hz=mesh.frame_rate_hz)
-        summary["presence_seconds_right"] = round(m["seconds_right"], 4)
+        said = np.array([present[s] is True for s in seqs])
+        known = np.array([present[s] is not None for s in seqs])
+        m = presence_metrics(truth_present[idx], said, rate_hz=mesh.frame_rate_hz, known=known)
+        summary["presence_seconds_right"] = round(m["seconds_right"], 4)  # of the seconds the detector knew
+        summary["presence_unknown_s"] = m["unknown_s"]
         summary["presence_changes"] = {"true": m["true_changes"], "detected": m["detected_changes"],
                                        "missed": m["missed_changes"], "max_delay_s": m["max_delay_s"]}
     err = np.empty(0)
@@ -199,12 +207,15 @@ def _seq_index(path: Path, seqs: np.ndarray) -> np.ndarray:
 @click.option("--empty-room-s", type=click.FloatRange(min=1.0), default=None,
               help="the recording starts with this many seconds of empty room: measure the background on them "
                    "(as POST /occupancy/background); default: the detector learns the first static spell")
-def replay(file: Path, model_dir: Path | None, speed: str, smoothing: bool, quiet: bool, empty_room_s: float | None) -> None:
+@click.option("--data-dir", type=click.Path(file_okay=False, path_type=Path), default=None,
+              help="the gateway's state directory (its kept empty rooms), used and kept; default: a temporary one")
+def replay(file: Path, model_dir: Path | None, speed: str, smoothing: bool, quiet: bool, empty_room_s: float | None,
+           data_dir: Path | None) -> None:
     """Drive a recording through the gateway pipeline; the last line is JSON with frames, fps,
     latency_ms_p50, latency_ms_p99 (and mae_m, ce90_m when the file has reference positions and
     the model a transform)."""
     if not file.exists():
         raise UserError(f"recording {file} does not exist")
     summary = asyncio.run(replay_recording(file, model_dir, _speed(speed), quiet=quiet, smoothing=smoothing,
-                                           empty_room_s=empty_room_s))
+                                           empty_room_s=empty_room_s, data_dir=data_dir))
     click.echo(json.dumps(summary))

@@ -24,6 +24,18 @@ with time constant `adapt_tau_s`), and re-learnt when the room has been static (
 windows `motion_lag_s` apart) for `rebaseline_after_s` while the score says occupied: a moved
 chair or a door left open stops reading as a person after that long. The price, documented in
 docs/presence.md: a person who stays perfectly still for that long is taken for furniture.
+
+Three answers, not two: `present` is None while the detector does not know (its first window,
+or no empty room known yet and the room not moving). Without an empty room a room that moves
+(windows `motion_lag_s` apart differ by more than the receiver noise allows) is occupied, and a
+room static for `rebaseline_after_s` is learnt as the empty room.
+
+Every empty room is held to the receiver noise, the one thing measurable whoever is in the room
+(half the mean square change between consecutive superframes): an empty, still room's windowed
+means vary by that noise alone, a walker's by several times more. `check_empty_room` refuses a
+capture that varied or moved beyond it; the detector itself re-learns (`relearn`) a background
+whose spread is beyond it (captured with someone moving: it would read a walker as nobody), or
+whose "empty" room keeps moving.
 """
 
 from __future__ import annotations
@@ -62,6 +74,14 @@ class PresenceSettings:
     nuisance_z2: float = 9.0  # a tap that moved this far (z2) at a re-learning changes by itself ...
     nuisance_spread_taps: int = 3  # ... and so do its neighbours (a swinging door sweeps its delay)
     nuisance_max_fraction: float = 0.25  # of a link's taps at most are left out of its score
+    #: an empty, still room: the spread of its windowed means over the receiver noise's share of
+    #: it, upper quartile over links, stays below this (about 1.0; a walker 2-10) ...
+    empty_variation_max: float = 1.6
+    #: ... and so does the change between windows `motion_lag_s` apart, in the same units
+    empty_motion_max: float = 2.0
+    check_after_s: float = 2.0  # receiver noise measured this long before a background is judged by it
+    moving_empty_s: float = 3.0  # "empty" but moving beyond the noise this long of ...
+    moving_window_s: float = 10.0  # ... the last this many seconds: the background misses someone
 
     def to_dict(self) -> dict:
         return dict(vars(self))
@@ -86,6 +106,79 @@ def median_of_links(per_link: np.ndarray) -> np.ndarray | float:
     ordered = np.sort(per_link)
     n = len(ordered)
     return float(ordered[n // 2]) if n % 2 else float(0.5 * (ordered[n // 2 - 1] + ordered[n // 2]))
+
+
+def upper_quartile_of_links(per_link: np.ndarray) -> float:
+    """The 75th percentile over links: a walker moves a few links a lot, the receiver noise all of
+    them a little, so the upper quartile separates them where the median would not."""
+    return float(np.percentile(per_link, 75))
+
+
+def consecutive_noise_var(mag: np.ndarray, fresh: np.ndarray | None = None) -> np.ndarray:
+    """(N, L, T) magnitudes -> (L, T): the receiver noise's variance of one superframe, half the
+    mean square change between consecutive ones (a body moves too little in 25 ms to count).
+    `fresh` (N, L) bool: only pairs where both reports of the link arrived (a held report repeats
+    the last one and would read as no noise at all)."""
+    d2 = np.diff(mag.astype(np.float64), axis=0) ** 2
+    if fresh is None:
+        return (0.5 * d2.mean(axis=0)).astype(np.float32)
+    both = (fresh[1:] & fresh[:-1]).astype(np.float64)[:, :, None]
+    n = np.maximum(both.sum(axis=0), 1.0)
+    return (0.5 * (d2 * both).sum(axis=0) / n).astype(np.float32)
+
+
+@dataclass(frozen=True)
+class EmptyRoomCheck:
+    """How much a stretch of superframes varied and moved beyond the receiver noise (about 1.0
+    each in an empty, still room), and why it is not an empty room (None: it is one)."""
+
+    variation: float
+    motion: float | None  # None: too short to compare windows `motion_lag_s` apart
+    reason: str | None
+
+    @property
+    def ok(self) -> bool:
+        return self.reason is None
+
+
+def check_empty_room(mag: np.ndarray, settings: PresenceSettings, *, rate_hz: float = SUPERFRAME_RATE_HZ,
+                     fresh: np.ndarray | None = None, ignore: np.ndarray | None = None) -> EmptyRoomCheck:
+    """Do (N, L, T) normalised magnitudes look like a still, empty room? Their windowed means may
+    vary by the receiver noise alone (`empty_variation_max`), and windows `motion_lag_s` apart may
+    differ by no more (`empty_motion_max`); `ignore` (L, T): taps that move by themselves (a
+    declared door), left out as the score leaves them out."""
+    w = settings.window_frames
+    noise_window = np.maximum(consecutive_noise_var(mag, fresh) / w, SD_FLOOR**2)
+    weights = _tap_weights(ignore, mag.shape[1:])
+    m = windowed_means(mag, w)
+    variation = upper_quartile_of_links(_link_mean(m.var(axis=0) / noise_window, weights))
+    lag = max(1, round(settings.motion_lag_s * rate_hz))
+    motion = None
+    if len(m) > lag:
+        d = m[lag:] - m[:-lag]
+        motion = upper_quartile_of_links(_link_mean((d * d).mean(axis=0) / (2.0 * noise_window), weights))
+    reasons = []
+    if variation > settings.empty_variation_max:
+        reasons.append(f"the CIRs varied {variation:.1f}x as much as the receiver noise allows in an empty room "
+                       f"(at most {settings.empty_variation_max:g}x)")
+    if motion is not None and motion > settings.empty_motion_max:
+        reasons.append(f"echoes moved: windows {settings.motion_lag_s:g} s apart differed {motion:.1f}x the noise "
+                       f"(at most {settings.empty_motion_max:g}x)")
+    return EmptyRoomCheck(round(variation, 3), None if motion is None else round(motion, 3),
+                          "; ".join(reasons) or None)
+
+
+def _tap_weights(ignore: np.ndarray | None, shape) -> np.ndarray | None:
+    """(L, T) weights that average each link over the taps that count (None: all of them)."""
+    if ignore is None or not np.any(ignore):
+        return None
+    kept = ~np.asarray(ignore, bool)
+    return (kept / np.maximum(kept.sum(axis=-1, keepdims=True), 1)).astype(np.float32)
+
+
+def _link_mean(x: np.ndarray, weights: np.ndarray | None) -> np.ndarray:
+    """(..., L, T) -> (..., L): the mean over each link's taps that count."""
+    return x.mean(axis=-1) if weights is None else (x * weights).sum(axis=-1)
 
 
 def area_taps(areas: Sequence[Polygon], link_ends: Sequence[tuple[Sequence[float], Sequence[float]]], *,
@@ -137,11 +230,7 @@ class Background:
     def set_nuisance(self, nuisance: np.ndarray | None) -> None:
         """Score each link by the mean z2 over its other taps from now on."""
         self.nuisance = None if nuisance is None or not np.any(nuisance) else np.asarray(nuisance, bool)
-        if self.nuisance is None:
-            self._tap_weight = None
-        else:
-            kept = ~self.nuisance
-            self._tap_weight = (kept / np.maximum(kept.sum(axis=-1, keepdims=True), 1)).astype(np.float32)
+        self._tap_weight = _tap_weights(self.nuisance, self.mean.shape)
 
     def copy(self) -> Background:
         return Background(self.mean.copy(), self.var.copy(), None if self.nuisance is None else self.nuisance.copy())
@@ -158,6 +247,10 @@ class Background:
         """Median over links of the mean z2 over taps (the nuisance taps left out), for (..., L, T)
         windowed means."""
         return median_of_links(self.link_z2(m - self.mean))
+
+    def link_mean(self, x: np.ndarray) -> np.ndarray:
+        """(..., L, T) -> (..., L): each link's mean over its taps that count."""
+        return _link_mean(x, self._tap_weight)
 
     def link_z2(self, d: np.ndarray) -> np.ndarray:
         """(..., L, T) differences -> (..., L): each link's mean z2 over its taps that count."""
@@ -197,7 +290,7 @@ class Background:
 
 @dataclass(frozen=True)
 class PresenceState:
-    present: bool
+    present: bool | None  # None: the detector does not know yet (learning, or its first window)
     score: float  # the detection statistic over `enter_score`: above 1 is above the entry threshold
     changed: bool  # this superframe changed `present`
 
@@ -206,26 +299,26 @@ class PresenceDetector:
     """Streaming: `update(cir, usable_mask)` once per superframe, in order."""
 
     def __init__(self, background: Background | None, settings: PresenceSettings | None = None, *,
-                 rate_hz: float = SUPERFRAME_RATE_HZ, present: bool = False,
-                 shape: tuple[int, int] | None = None, ignore: np.ndarray | None = None) -> None:
-        """`background` None: no empty room known yet. The detector then says occupied (the safe
-        answer) and learns the room once it has been static for `rebaseline_after_s`, with the
-        spread of each tap estimated from the receiver noise (half the mean square change between
-        consecutive superframes, over the window). `ignore` (L, T) bool: taps the installer said
-        change by themselves (`area_taps`), left out of the score whatever background is used."""
+                 rate_hz: float = SUPERFRAME_RATE_HZ, shape: tuple[int, int] | None = None,
+                 ignore: np.ndarray | None = None) -> None:
+        """`background` None: no empty room known yet. The detector then does not know (`present`
+        None) until the room moves (occupied) or has been static for `rebaseline_after_s` (learnt
+        as the empty room), with the spread of each tap estimated from the receiver noise. `ignore`
+        (L, T) bool: taps the installer said change by themselves (`area_taps`), left out of the
+        score whatever background is used. A background given here is held to the receiver noise
+        once `check_after_s` of it is measured (`relearn` when it fails)."""
         self.settings = s = settings or PresenceSettings()
         if background is None and shape is None:
             raise ValueError("a detector without a background needs the (links, taps) shape")
         n_links, n_taps = background.mean.shape if background is not None else shape
-        self.learning = background is None
-        if background is None:
-            background = Background(np.zeros((n_links, n_taps), np.float32), np.ones((n_links, n_taps), np.float32))
-            present = True
+        self.shape = (n_links, n_taps)
         self.ignore = None if ignore is None else np.asarray(ignore, bool)
-        self.background = self._with_ignored(background.copy())
+        self.learning = background is None
+        self.background = self._with_ignored(background.copy() if background is not None else self._blank())
         self.rate_hz = float(rate_hz)
         self._previous: np.ndarray | None = None
-        self._noise_var = np.zeros((n_links, n_taps), np.float64)
+        self._previous_fresh: np.ndarray | None = None
+        self._noise_var = np.zeros((n_links, n_taps), np.float64)  # of one superframe
         self._noise_n = 0
         self._frames = np.zeros((s.window_frames, n_links, n_taps), np.float32)
         self._sum = np.zeros((n_links, n_taps), np.float64)
@@ -234,15 +327,24 @@ class PresenceDetector:
         self._lag_frames = max(1, round(s.motion_lag_s * rate_hz))
         self._history = np.zeros((self._lag_frames, n_links, n_taps), np.float32)  # past windowed means
         self._alpha = 1.0 / max(1.0, s.adapt_tau_s * rate_hz)
-        self.present = present
+        self._check_every = max(1, round(rate_hz))  # the background's spread is judged once a second
+        self._moving_alpha = 1.0 / max(1.0, s.moving_window_s * rate_hz)
+        self.present: bool | None = None
         self.score = 0.0
         self._above_s = 0.0
         self._below_s = 0.0
         self._static_s = 0.0
         self._static_sum: np.ndarray | float = 0.0  # windowed means of the current static run
         self._static_n = 0
+        self.moving_empty = 0.0  # share of the last `moving_window_s` "empty" but moving beyond the noise
+        self.variation: float | None = None  # the background's spread over the receiver noise (last check)
         self.rebaselines = 0
+        self.relearns = 0  # backgrounds given up because they did not fit the receiver noise
+        self.problem: str | None = None  # why the last one was given up
         self.background_age_s = 0.0  # since the background was last (re)learnt from scratch
+
+    def _blank(self) -> Background:
+        return Background(np.zeros(self.shape, np.float32), np.ones(self.shape, np.float32))
 
     def set_background(self, background: Background) -> None:
         """An empty room measured on purpose (the installer left the room): use it from now on. The
@@ -250,7 +352,24 @@ class PresenceDetector:
         self.background = self._with_ignored(background.copy(), self.background.nuisance)
         self.learning = False
         self.background_age_s = 0.0
+        self.moving_empty = 0.0
         self._static_s, self._static_sum, self._static_n = 0.0, 0.0, 0
+
+    def relearn(self, reason: str) -> None:
+        """Give the empty room up (it does not fit this room: `reason`) and learn a new one, as
+        without one: not knowing until the room moves or is learnt. The taps known to move by
+        themselves stay left out."""
+        self.background = self._with_ignored(self._blank(), self.background.nuisance)
+        if self._noise_n:
+            self.background.var[:] = np.maximum(self._noise_var / self.settings.window_frames, SD_FLOOR**2)
+        self.learning = True
+        self.present = None
+        self.moving_empty = 0.0
+        self._static_s, self._static_sum, self._static_n = 0.0, 0.0, 0
+        self._above_s = self._below_s = 0.0
+        self.relearns += 1
+        self.problem = reason
+        self.background_age_s = 0.0
 
     def _with_ignored(self, background: Background, carried: np.ndarray | None = None) -> Background:
         """`background` with the declared taps, and those `carried` over from the one it replaces."""
@@ -261,17 +380,20 @@ class PresenceDetector:
     def update(self, cir: np.ndarray, usable_mask: np.ndarray | None = None) -> PresenceState:
         return self.update_magnitudes(normalised_magnitudes(cir), usable_mask)
 
-    def update_magnitudes(self, mag: np.ndarray, usable_mask: np.ndarray | None = None) -> PresenceState:
-        """The same, from `normalised_magnitudes(cir)` (computed once for several consumers)."""
+    def update_magnitudes(self, mag: np.ndarray, usable_mask: np.ndarray | None = None,
+                          fresh_mask: np.ndarray | None = None) -> PresenceState:
+        """The same, from `normalised_magnitudes(cir)` (computed once for several consumers);
+        `fresh_mask` (L,) bool: the links whose report arrived this superframe (the receiver
+        noise is measured on those; default: the usable ones)."""
         s = self.settings
         if usable_mask is not None and (usable := np.count_nonzero(usable_mask)) < len(usable_mask):
             if 2 * usable <= len(usable_mask):
                 # most links lost (a node gone, a host stall): standing in the background's values
                 # they would outvote the links that see someone; this superframe tells nothing
+                self._previous = None
                 return PresenceState(self.present, self.score / s.enter_score, False)
             mag = np.where(np.asarray(usable_mask)[:, None], mag, self.background.mean)  # a lost link: no evidence
-        if self.learning:
-            self._track_noise(mag)
+        self._track_noise(mag, fresh_mask if fresh_mask is not None else usable_mask)
         slot = self._n % s.window_frames
         self._sum += mag - self._frames[slot]
         self._frames[slot] = mag
@@ -281,79 +403,151 @@ class PresenceDetector:
         if self._n < s.window_frames:
             return PresenceState(self.present, self.score / s.enter_score, False)
         m = np.divide(self._sum, s.window_frames, out=self._window_mean, casting="same_kind")
-        score = float(self.background.score(m))
-        self.score = score
         hslot = self._n % self._lag_frames
-        # the motion test only matters while someone is there (the static-room check), so it is
-        # computed after the entry/exit decision and only then; the window mean seen `lag` ago
-        # is still in `_history[hslot]` until it is overwritten below
-        compare_motion = self._n >= s.window_frames + self._lag_frames
-        changed = self._step(score, m, dt, self._history[hslot] if compare_motion else None)
+        # the window mean seen `lag` ago is still in `_history[hslot]` until it is overwritten below
+        lagged = self._history[hslot] if self._n >= s.window_frames + self._lag_frames else None
+        was = self.present
+        if self.learning:
+            self._learn_step(m, dt, lagged)
+        else:
+            self.score = float(self.background.score(m))
+            self._step(self.score, m, dt, lagged)
+            self._check_background(m, lagged)
         self._history[hslot] = m
-        return PresenceState(self.present, score / s.enter_score, changed)
+        return PresenceState(self.present, self.score / s.enter_score, self.present != was)
 
+    # ----- the receiver noise, and what is held to it -------------------------------------------
+    def _track_noise(self, mag: np.ndarray, fresh: np.ndarray | None) -> None:
+        """The variance of one superframe's receiver noise, per tap (time constant 10 s); until a
+        background exists, also the spread of a window's mean in the empty room."""
+        previous, previous_fresh = self._previous, self._previous_fresh
+        self._previous = mag.copy()
+        self._previous_fresh = None if fresh is None else np.asarray(fresh, bool)
+        if previous is None:
+            return
+        self._noise_n += 1
+        w = 1.0 / min(self._noise_n, self.rate_hz * 10.0)
+        update = 0.5 * (mag - previous) ** 2 - self._noise_var
+        if fresh is not None:  # a held report repeats the last one: no noise to learn from
+            both = np.asarray(fresh, bool) & (previous_fresh if previous_fresh is not None else True)
+            update *= both[:, None]
+        self._noise_var += w * update
+        if self.learning:
+            self.background.var[:] = np.maximum(self._noise_var / self.settings.window_frames, SD_FLOOR**2)
+
+    @property
+    def noise_known(self) -> bool:
+        return self._noise_n >= self.settings.check_after_s * self.rate_hz
+
+    def _noise_window_var(self) -> np.ndarray:
+        return np.maximum(self._noise_var / self.settings.window_frames, SD_FLOOR**2)
+
+    def _noise_motion(self, m: np.ndarray, lagged: np.ndarray) -> float:
+        """How much the windows `motion_lag_s` apart differ, in units of what the noise alone gives."""
+        d = m - lagged
+        return upper_quartile_of_links(self.background.link_mean(d * d / (2.0 * self._noise_window_var())))
+
+    def _check_background(self, m: np.ndarray, lagged: np.ndarray | None) -> None:
+        """Hold the empty room to the receiver noise: its spread (once a second), and, while the
+        room is "empty", whether it keeps moving (a background that misses someone)."""
+        s = self.settings
+        if not self.noise_known:
+            return
+        if self.present is False and lagged is not None:
+            moving = self._noise_motion(m, lagged) > s.empty_motion_max
+            self.moving_empty += self._moving_alpha * (float(moving) - self.moving_empty)
+            if self.moving_empty * s.moving_window_s >= s.moving_empty_s:
+                self.relearn(f"the empty room kept moving ({self.moving_empty * s.moving_window_s:.1f} of the last "
+                             f"{s.moving_window_s:g} s beyond the receiver noise): it misses someone")
+                return
+        if self._n % self._check_every == 0:
+            ratio = self.background.link_mean(self.background.var / self._noise_window_var())
+            self.variation = round(upper_quartile_of_links(ratio), 3)
+            if self.variation > s.empty_variation_max:
+                self.relearn(f"the empty room's spread is {self.variation:.1f}x the receiver noise (at most "
+                             f"{s.empty_variation_max:g}x): it was captured with someone moving")
+
+    # ----- the state ----------------------------------------------------------------------------
     def _moving(self, m: np.ndarray, lagged: np.ndarray | None) -> bool:
         """Has the room changed between the window `motion_lag_s` ago and this one?"""
         if lagged is None:
             return True
         return median_of_links(self.background.link_z2(m - lagged)) > self.settings.motion_score
 
-    def _track_noise(self, mag: np.ndarray) -> None:
-        """Until a background exists: the spread of a window's mean from the receiver noise."""
-        if self._previous is not None:
-            self._noise_n += 1
-            w = 1.0 / min(self._noise_n, self.rate_hz * 10.0)
-            self._noise_var += w * (0.5 * (mag - self._previous) ** 2 - self._noise_var)
-            var = np.maximum(self._noise_var / self.settings.window_frames, SD_FLOOR**2)
-            self.background.var[:] = var
-        self._previous = mag
+    def _learn_step(self, m: np.ndarray, dt: float, lagged: np.ndarray | None) -> None:
+        """No empty room known: a room that moves is occupied; one static long enough is learnt."""
+        if lagged is None or not self.noise_known:
+            return
+        if self._noise_motion(m, lagged) > self.settings.empty_motion_max:
+            self.present = True
+        self._static_step(m, dt, lagged)
 
-    def _step(self, score: float, m: np.ndarray, dt: float, lagged: np.ndarray | None) -> bool:
+    def _step(self, score: float, m: np.ndarray, dt: float, lagged: np.ndarray | None) -> None:
         s = self.settings
         self._above_s = self._above_s + dt if score > s.enter_score else 0.0
         self._below_s = self._below_s + dt if score < s.exit_score else 0.0
-        was = self.present
-        if not self.present and self._above_s >= s.enter_hold_s:
+        if self.present is None:  # the first full window of a known room: decided at once
+            self.present = score > s.enter_score
+        elif self.present is not True and self._above_s >= s.enter_hold_s:
             self.present = True
-        elif self.present and self._below_s >= s.exit_hold_s:
+        elif self.present is not False and self._below_s >= s.exit_hold_s:
             self.present = False
-        if not self.present:
+        if self.present is False:
             bg = self.background
             bg.mean += self._alpha * (m - bg.mean)
             bg.var += self._alpha * ((m - bg.mean) ** 2 - bg.var)
             np.maximum(bg.var, SD_FLOOR**2, out=bg.var)
             self._static_s = 0.0
-        else:
-            if self._moving(m, lagged):
-                self._static_s, self._static_sum, self._static_n = 0.0, 0.0, 0
-            else:
-                self._static_s += dt
-                self._static_sum = self._static_sum + m
-                self._static_n += 1
-            if self._static_s >= s.rebaseline_after_s:  # a changed room, not a person: learn it
-                static_mean = self._static_sum / self._static_n
-                if not self.learning:  # what changed by itself will change again: leave it out
-                    self.background.learn_nuisance(static_mean - self.background.mean, s)
-                self.background.mean[:] = static_mean
-                self._static_sum, self._static_n = 0.0, 0
-                self.learning = False
-                self.present = False
-                self._static_s = self._above_s = 0.0
-                self.rebaselines += 1
-                self.background_age_s = 0.0
-        return self.present != was
+        elif self.present:
+            self._static_step(m, dt, lagged)
+
+    def _static_step(self, m: np.ndarray, dt: float, lagged: np.ndarray | None) -> None:
+        """Occupied (or not known) but static for `rebaseline_after_s`: a changed room, not a
+        person; learn it as the empty room."""
+        s = self.settings
+        if self._moving(m, lagged):
+            self._static_s, self._static_sum, self._static_n = 0.0, 0.0, 0
+            return
+        self._static_s += dt
+        self._static_sum = self._static_sum + m
+        self._static_n += 1
+        if self._static_s < s.rebaseline_after_s:
+            return
+        static_mean = self._static_sum / self._static_n
+        if not self.learning:  # what changed by itself will change again: leave it out
+            self.background.learn_nuisance(static_mean - self.background.mean, s)
+        self.background.mean[:] = static_mean
+        self._static_sum, self._static_n = 0.0, 0
+        self.learning = False
+        # someone who walked in as the spell ended is not part of it: one clean entry, no OFF first
+        self.score = float(self.background.score(m))
+        self.present = self.score > s.enter_score
+        self._static_s = self._above_s = 0.0
+        self.rebaselines += 1
+        self.background_age_s = 0.0
+        self.moving_empty = 0.0
+
+    @property
+    def confident_empty(self) -> bool:
+        """Nobody there beyond doubt: an empty room known and fitting, the score below the exit
+        threshold, and nothing moving beyond the receiver noise lately. The chart's empty room is
+        learnt only from such superframes (one wrong "empty" must not leak a walker into it)."""
+        return (self.present is False and not self.learning and self.score < self.settings.exit_score
+                and self.moving_empty * self.settings.moving_window_s < 0.5)
 
 
 def detect(cir: np.ndarray, background: Background | None, settings: PresenceSettings | None = None, *,
            rate_hz: float = SUPERFRAME_RATE_HZ, usable_mask: np.ndarray | None = None,
            ignore: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Offline: run the streaming detector over (N, L, T) CIRs -> (present (N,) bool, score (N,))."""
+    """Offline: run the streaming detector over (N, L, T) CIRs -> (present (N,) bool, score (N,)).
+    A superframe the detector does not know about counts as present while it learns its empty room
+    (the safe answer), as empty before its first window with one."""
     det = PresenceDetector(background, settings, rate_hz=rate_hz, shape=cir.shape[1:], ignore=ignore)
     present = np.zeros(len(cir), bool)
     score = np.zeros(len(cir), np.float32)
     for i in range(len(cir)):
         st = det.update(cir[i], None if usable_mask is None else usable_mask[i])
-        present[i], score[i] = st.present, st.score
+        present[i], score[i] = det.learning if st.present is None else st.present, st.score
     return present, score
 
 
@@ -364,16 +558,28 @@ def transitions(present: np.ndarray) -> np.ndarray:
 
 
 def presence_metrics(truth: np.ndarray, predicted: np.ndarray, rate_hz: float = SUPERFRAME_RATE_HZ,
-                     warmup_s: float = 1.0) -> dict:
+                     warmup_s: float = 1.0, known: np.ndarray | None = None) -> dict:
     """Seconds right (the majority state of each second, as a person would judge it), and for each
     true entry or exit the delay until the detector said the same (None when it never did before
     the next true change), plus how often the detector changed its mind (flaps). The first
-    `warmup_s` are left out: the detector's first window is not full before then."""
+    `warmup_s` are left out: the detector's first window is not full before then. `known` (N,)
+    bool: where the detector knew (`present` not None); the seconds it mostly did not are left out
+    of the seconds right and counted in `unknown_s`, and its answers carry over them (from the
+    last known one, or the first one at the start), so that not knowing is no change of mind."""
     skip = int(round(warmup_s * rate_hz))
     truth = np.asarray(truth, bool)[skip:]
     predicted = np.asarray(predicted, bool)[skip:]
     per_s = int(round(rate_hz))
     n_s = len(truth) // per_s
+    known_sec = np.ones(n_s, bool)
+    if known is not None:
+        known = np.asarray(known, bool)[skip:]
+        known_sec = known[: n_s * per_s].reshape(n_s, per_s).mean(axis=1) >= 0.5
+        if known.any():  # carry the known answers over the unknown stretches
+            idx = np.where(known, np.arange(len(known)), -1)
+            idx = np.maximum.accumulate(idx)
+            idx[idx < 0] = np.flatnonzero(known)[0]
+            predicted = predicted[idx]
     t_sec = truth[: n_s * per_s].reshape(n_s, per_s).mean(axis=1) >= 0.5
     p_sec = predicted[: n_s * per_s].reshape(n_s, per_s).mean(axis=1) >= 0.5
     changes = transitions(truth)
@@ -385,7 +591,8 @@ def presence_metrics(truth: np.ndarray, predicted: np.ndarray, rate_hz: float = 
         delays.append(None if len(hit) == 0 else float(hit[0] / rate_hz))
     return {
         "seconds": int(n_s),
-        "seconds_right": float(np.mean(t_sec == p_sec)) if n_s else float("nan"),
+        "seconds_right": float(np.mean((t_sec == p_sec)[known_sec])) if known_sec.any() else float("nan"),
+        "unknown_s": int(n_s - known_sec.sum()),
         "true_changes": int(len(changes)),
         "detected_changes": int(len(transitions(predicted))),
         "delays_s": delays,

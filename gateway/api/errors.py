@@ -12,11 +12,19 @@ from fastapi.encoders import jsonable_encoder
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 
-from pcc.gateway.service.errors import InvalidRequest, NotFound, NotReady, ServiceError, StorageUnavailable
+from pcc.gateway.service.errors import (
+    Conflict,
+    InvalidRequest,
+    NotFound,
+    NotReady,
+    ServiceError,
+    StorageUnavailable,
+)
 
 STATUS_OF: dict[type[ServiceError], int] = {
     InvalidRequest: 422,
     NotFound: 404,
+    Conflict: 409,
     NotReady: 503,
     StorageUnavailable: 503,
 }

@@ -158,7 +158,8 @@ class ZoneEventOut(BaseModel):
 
 
 class OccupancyOut(BaseModel):
-    present: bool = Field(description="someone is in the room (the latest position's `present`, else it has x/y)")
+    present: bool | None = Field(description="someone is in the room (the latest position's `present`); null while "
+                                             "the presence detector does not know yet, or before the first position")
     t: float | None = Field(description="Unix seconds of the latest position")
     presence_score: float | None = Field(None, description="the detector's statistic over its entry threshold")
     zones: dict[str, bool] = Field(description="zone id -> occupied")

@@ -70,7 +70,7 @@ async def zone_events(zones: ZonesDep, zone_id: int,
 @router.get("/occupancy", response_model=OccupancyOut)
 async def occupancy(gateway: GatewayDep, zones: ZonesDep) -> OccupancyOut:
     latest = gateway.latest.position if gateway.latest is not None else None
-    return OccupancyOut(present=latest is not None and latest.present, t=latest.t if latest else None,
+    return OccupancyOut(present=latest.present if latest is not None else None, t=latest.t if latest else None,
                         presence_score=_rounded(latest.presence_score) if latest else None,
                         zones={str(k): v for k, v in zones.occupancy().items()})
 

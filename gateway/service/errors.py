@@ -19,6 +19,10 @@ class NotFound(ServiceError):
     """The thing asked for does not exist."""
 
 
+class Conflict(ServiceError):
+    """The request clashes with what the service is doing or has (a capture running, or refused)."""
+
+
 class NotReady(ServiceError):
     """The service has nothing to answer yet (no position produced so far)."""
 

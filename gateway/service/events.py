@@ -59,7 +59,8 @@ class Position:
     """One superframe's answer: where (metres when calibrated), how sure, and whether anyone is there.
 
     While nobody is present `x`, `y`, `u`, `v` carry nothing (None / NaN); `xy` is the one rule
-    for "coordinates of someone present" that zones, MQTT and the API use.
+    for "coordinates of someone present" that zones, MQTT and the API use. `present` None: the
+    presence detector does not know yet (it is learning the empty room); no coordinates either.
     """
 
     seq: int
@@ -75,13 +76,13 @@ class Position:
     latency_ms: float
     t_report_mono: float
     t_emit_mono: float
-    present: bool = True
+    present: bool | None = True
     presence_score: float | None = None
 
     @property
     def xy(self) -> tuple[float, float] | None:
         """(x, y) in metres of someone present, else None (nobody there, or not calibrated)."""
-        if self.present and self.x is not None and self.y is not None:
+        if self.present is True and self.x is not None and self.y is not None:
             return self.x, self.y
         return None
 
@@ -93,7 +94,7 @@ class Position:
             "t": self.t,
             "x": None if self.x is None else round(self.x, 4),
             "y": None if self.y is None else round(self.y, 4),
-            "chart": [round(self.u, 5), round(self.v, 5)] if self.present else None,
+            "chart": [round(self.u, 5), round(self.v, 5)] if self.present is True else None,
             "calibrated": self.calibrated,
             "n_links": self.n_links,
             "quality": round(self.quality, 3),
@@ -125,7 +126,7 @@ class OccupancyEvent(Event):
     """The room's presence changed (pushed on /ws and SSE; MQTT's retained occupancy)."""
 
     topic: ClassVar[Topic] = Topic.OCCUPANCY
-    present: bool
+    present: bool | None  # None: the detector does not know (yet)
     t: float
 
     def to_message(self) -> dict:

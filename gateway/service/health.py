@@ -117,8 +117,20 @@ class ChartBackgroundHealth(BaseModel):
     capturing: bool
 
 
+class CaptureHealth(BaseModel):
+    state: Literal["capturing", "done", "refused"] = Field(
+        description="the last empty-room capture: running, taken, or refused because the room was not empty")
+    t: float = Field(description="Unix seconds: when it started (capturing) or ended")
+    seconds: float
+    reason: str | None = Field(description="refused: what was not like an empty room (what moved)")
+    variation: float | None = Field(description="spread of the captured windows over the receiver noise's (upper "
+                                                "quartile over links; about 1 in an empty room)")
+    motion: float | None = Field(description="change between windows 2 s apart over the noise's, likewise")
+
+
 class OccupancyHealth(BaseModel):
-    present: bool
+    present: bool | None = Field(description="null while the detector does not know (no empty room known and the "
+                                             "room not moving, or its first 0.3 s)")
     t: float
     since: float | None = Field(description="Unix seconds of the last change")
     presence_score: float | None = Field(description="detection statistic over the entry threshold (above 1: above it); "
@@ -126,6 +138,13 @@ class OccupancyHealth(BaseModel):
     background: Literal["learning", "capturing", "known"] = Field(
         description="learning: no empty room known yet (first static spell is learnt); capturing: POST /occupancy/background running")
     rebaselines: int = Field(description="times a static changed room was re-learnt as empty")
+    relearns: int = Field(0, description="empty rooms given up because they did not fit the receiver noise "
+                                         "(captured with someone moving, or an 'empty' room that kept moving)")
+    problem: str | None = Field(None, description="while the empty room is learnt again after one was given up: why")
+    relearn_reason: str | None = Field(None, description="why the last empty room was given up (kept after re-learning)")
+    noise_ratio: float | None = Field(None, description="the empty room's spread over the receiver noise's, upper "
+                                                        "quartile over links (about 1; above 1.6 it is given up)")
+    capture: CaptureHealth | None = Field(None, description="the last POST /occupancy/background (or button press)")
     ignored_taps: int = Field(0, description="CIR taps (all links) left out of the presence score: those the "
                                              "presence_ignore_areas_m reach and those that changed at a re-learning")
     chart_background: ChartBackgroundHealth | None = Field(

@@ -6,6 +6,8 @@ bench/test_presence.py and docs/presence.md.
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 from shapely.geometry import Polygon, box
@@ -171,3 +173,65 @@ def test_a_superframe_with_most_links_lost_says_nothing(room5):
     usable[start: start + 120, :9], usable[start: start + 120, 9:11] = True, False  # two lost: still scored
     two_lost, _ = detect(walk.cir, background, SETTINGS, usable_mask=usable)
     assert two_lost[start: start + 120].mean() > 0.9
+
+
+# ----- issue 32: an empty room is held to the receiver noise -----------------------------------
+@pytest.fixture(scope="module")
+def room2():
+    """Session 2: half a minute of empty room, and a walker who stays the whole minute."""
+    empty = simulate_recording("office", None, minutes=0.5, seed=21, pdr=False, session=2)
+    walk = simulate_recording("office", "P1", minutes=1.0, seed=12, pdr=False, session=2)
+    return empty, walk
+
+
+def test_a_capture_is_an_empty_room_only_if_it_varies_by_the_receiver_noise_alone(room2):
+    from pcc.runtime.presence import check_empty_room, normalised_magnitudes
+
+    empty, walk = room2
+    still = check_empty_room(normalised_magnitudes(empty.cir[:200]), SETTINGS)
+    assert still.ok and 0.8 < still.variation < 1.3 and 0.8 < still.motion < 1.3, still
+    walker = check_empty_room(normalised_magnitudes(walk.cir[:200]), SETTINGS)
+    assert not walker.ok and walker.variation > 2 * SETTINGS.empty_variation_max, walker
+    assert "echoes moved" in walker.reason and "receiver noise" in walker.reason
+    # a held report (the same window again) is no evidence of quiet: it does not lower the noise
+    mag = normalised_magnitudes(empty.cir[:200])
+    fresh = np.ones(mag.shape[:2], bool)
+    mag[1::2, 3] = mag[0:-1:2, 3]
+    fresh[1::2, 3] = False
+    assert check_empty_room(mag, SETTINGS, fresh=fresh).ok
+
+
+def test_a_background_captured_with_a_walker_is_given_up_and_the_walker_seen(room2):
+    empty, walk = room2
+    bad = Background.fit(walk.cir[:200], SETTINGS.window_frames)  # "empty room" with someone walking
+    unchecked = dataclasses.replace(SETTINGS, empty_variation_max=np.inf, moving_empty_s=np.inf)
+    present, _ = detect(walk.cir[200:], bad, unchecked)  # the premise: as it was before this check
+    det = PresenceDetector(bad, SETTINGS, shape=(14, 90))
+    states = [det.update(c).present for c in walk.cir[200:]]
+    assert det.relearns == 1 and "captured with someone moving" in det.problem and det.learning
+    given_up_at = next(i for i, s in enumerate(states) if s is None and i > SETTINGS.window_frames)
+    assert given_up_at <= (SETTINGS.check_after_s + 1.1) * 40  # judged (once a second) once the noise is measured
+    seen = np.array([s is True for s in states])
+    assert seen[given_up_at + 3 * 40:].all()  # occupied as soon as the room is seen moving, and kept
+    # before: the bad background read the walker as nobody for much of the time
+    assert (~present).mean() > 0.3
+    # a background of the truly empty room is kept
+    good = PresenceDetector(Background.fit(empty.cir[:200], SETTINGS.window_frames), SETTINGS, shape=(14, 90))
+    for c in walk.cir:
+        good.update(c)
+    assert good.relearns == 0 and good.variation < SETTINGS.empty_variation_max
+
+
+def test_three_answers_and_an_empty_start_is_never_occupied(room2):
+    empty, walk = room2
+    det = PresenceDetector(None, SETTINGS, shape=(14, 90))
+    states = [det.update(c).present for c in empty.cir]
+    assert True not in states  # not known, then learnt as empty: never a person
+    assert states[0] is None and states[-1] is False and det.rebaselines == 1
+    known = PresenceDetector(det.background, SETTINGS, shape=(14, 90))  # a restart with it kept
+    states = [known.update(c).present for c in empty.cir[:40]]
+    assert states[SETTINGS.window_frames - 2] is None and set(states[SETTINGS.window_frames:]) == {False}
+    # learning in an occupied room: occupied once the room is seen moving
+    walker = PresenceDetector(None, SETTINGS, shape=(14, 90))
+    states = [walker.update(c).present for c in walk.cir[:400]]
+    assert states[-1] is True and states.index(True) <= 5 * 40

@@ -45,6 +45,20 @@ FULL_WEIGHT = round(TAU_S / BLOCK_S)
 LEARN_EVERY_FRAMES = 4
 
 
+def set_aside(path: Path | None) -> Path | None:
+    """Move a kept background that turned out wrong to `<name>.rejected.npz` (kept for a look,
+    never loaded); None when there was none."""
+    if path is None or not path.is_file():
+        return None
+    aside = path.with_name(path.name.removesuffix(".npz") + ".rejected.npz")
+    try:
+        path.replace(aside)
+    except OSError as exc:
+        log.warning("could not move %s aside: %s", path, exc)
+        return None
+    return aside
+
+
 class ChartBackground:
     def __init__(self, *, n_links: int, n_taps: int, first_path_tap: int, rate_hz: float, path: Path | None) -> None:
         self.shape = (n_links, n_taps)
@@ -129,6 +143,25 @@ class ChartBackground:
         self._pending, self._drop_next = None, False
         self._set(mean, "captured")
         self._save()
+
+    def abort_capture(self) -> None:
+        """The capture was refused (the room was not empty): the background stays as it was."""
+        self._capture = None
+
+    def forget(self) -> None:
+        """The presence detector gave its empty room up (it did not fit the room): what was captured
+        with it, or learnt while it said "empty", may hold the person it missed. Back to the
+        model's own until this room's is learnt again; the kept file is moved aside
+        (`<name>.rejected.npz`), so a restart does not bring it back."""
+        self._capture = None
+        self._block, self._block_n, self._pending, self._drop_next = BackgroundMean(self.shape), 0, None, False
+        self._candidate, self._weight = None, 0
+        if self.source is None:
+            return
+        self.background, self.source = None, None
+        self.version += 1
+        self.t_updated = time.time()
+        set_aside(self.path)
 
     def _set(self, background: np.ndarray, source: str) -> None:
         self.background = background

@@ -100,6 +100,13 @@ class LoadedModel:
         self.frame_preprocessor = pre.for_frames(self.mesh_links)
         self.background_source, self.background_version = source, version
 
+    def use_model_background(self, version: int) -> None:
+        """Back to the training day's empty room (the room's was given up as wrong)."""
+        if not self.needs_fp_index:
+            return
+        self.frame_preprocessor = self.preprocessor.for_frames(self.mesh_links)
+        self.background_source, self.background_version = "model", version
+
     def n_fresh(self, link_mask: np.ndarray) -> int:
         """How many of the model's links are fresh in this epoch."""
         return int(np.count_nonzero(link_mask if self._all_mesh_links else link_mask[self.mesh_index]))

@@ -6,6 +6,12 @@ running mean compared with the model's training room (`pcc.runtime.environment`)
 background is kept in the data directory, so a restart does not forget it; `capture_background`
 measures it on purpose while the installer keeps the room empty. A `complex_residual` chart's
 empty room (`pcc.gateway.service.pipeline.chart_background`) is captured and learnt from the same frames.
+
+A capture is an empty room only if it looks like one (`pcc.runtime.presence.check_empty_room`: it
+varied and moved by the receiver noise alone); otherwise it is refused, the old background stays
+and nothing is written. A kept background is held to the receiver noise too, while it is used:
+when the detector gives it up (`PresenceDetector.relearn`), its file and the chart's are moved
+aside (`*.rejected.npz`) and both are learnt again.
 """
 
 from __future__ import annotations
@@ -13,13 +19,16 @@ from __future__ import annotations
 import logging
 import threading
 import time
+from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 
 from pcc.errors import UserError
 from pcc.gateway.contract import Epoch
-from pcc.gateway.service.pipeline.chart_background import ChartBackground
+from pcc.gateway.service.errors import Conflict
+from pcc.gateway.service.pipeline.chart_background import ChartBackground, set_aside
 from pcc.runtime.environment import ENVIRONMENT_WARNING_SCORE, InputStats
 from pcc.runtime.presence import (
     Background,
@@ -27,6 +36,7 @@ from pcc.runtime.presence import (
     PresenceSettings,
     PresenceState,
     area_taps,
+    check_empty_room,
     normalised_magnitudes,
 )
 
@@ -66,6 +76,21 @@ def ignored_taps(areas: list, mesh) -> np.ndarray | None:
     return taps
 
 
+@dataclass(frozen=True)
+class CaptureResult:
+    """The last empty-room capture (`POST /occupancy/background`, the Home Assistant button)."""
+
+    state: Literal["capturing", "done", "refused"]
+    t: float  # Unix seconds: when it started (capturing), or ended
+    seconds: float
+    reason: str | None = None  # refused: what was not like an empty room
+    variation: float | None = None  # `EmptyRoomCheck` figures (about 1.0 in an empty, still room)
+    motion: float | None = None
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
 class RoomMonitor:
     def __init__(self, *, n_links: int, n_taps: int, rate_hz: float, background_path: Path | None,
                  settings: PresenceSettings | None = None, ignore: np.ndarray | None = None,
@@ -90,9 +115,11 @@ class RoomMonitor:
         self.last_t: float | None = None
         self._lock = threading.Lock()
         self._capture_frames: list[np.ndarray] | None = None
+        self._capture_fresh: list[np.ndarray] = []
         self._capture_needed = 0
         self._capture_done = threading.Event()
-        self._pending_change = False
+        self.capture: CaptureResult | None = None
+        self._relearns_seen = 0
         self._input_stats: InputStats | None = None
         self._live_mean: np.ndarray | None = None
         self._live_n = 0
@@ -102,24 +129,21 @@ class RoomMonitor:
     def update(self, epoch: Epoch) -> PresenceState:
         mag = normalised_magnitudes(epoch.cir)
         self._track_room(mag)
-        capturing = self._capture_frames is not None  # read without the lock: set by one call, rarely
-        if capturing:
+        d = self.detector
+        state = d.update_magnitudes(mag, epoch.usable_mask, epoch.link_mask)
+        if d.relearns != self._relearns_seen:
+            self._gave_up_background()
+        if self._capture_frames is not None:  # read without the lock: set by one call, rarely
             with self._lock:
-                capturing = self._capture_frames is not None
-                if capturing:  # the operator keeps the room empty meanwhile
+                if self._capture_frames is not None:  # the operator keeps the room empty meanwhile
                     self._capture_frames.append(mag)
-                    if len(self._capture_frames) >= self._capture_needed:
-                        self._finish_capture()
-        if capturing:
-            state = PresenceState(False, 0.0, False)
-        else:
-            state = self.detector.update_magnitudes(mag, epoch.usable_mask)
+                    self._capture_fresh.append(np.asarray(epoch.link_mask, bool))
+                    if len(self._capture_frames) >= self._capture_needed and self._finish_capture():
+                        state = PresenceState(False, state.score, state.changed or state.present is not False)
         chart_bg = self.chart_background
         if chart_bg is not None and self.chart_background_wanted:
-            chart_bg.update(epoch, empty=None if self.detector.learning else not state.present)
-        if self._pending_change:  # the operator's word, reported with the next superframe
-            self._pending_change = False
-            state = PresenceState(state.present, state.score, True)
+            # only superframes presence is sure are empty teach the chart its empty room
+            chart_bg.update(epoch, empty=True if d.confident_empty else (False if state.present else None))
         self.last_t = epoch.t
         if state.changed or self.t_changed is None:
             self.t_changed = epoch.t
@@ -132,38 +156,62 @@ class RoomMonitor:
             self._live_n += 1
             self._live_mean += max(self._alpha, 1.0 / self._live_n) * (mag - self._live_mean)
 
+    def _gave_up_background(self) -> None:
+        """The detector gave its empty room up: so does the chart, and neither file is loaded again."""
+        self._relearns_seen = self.detector.relearns
+        log.warning("presence: %s; learning the empty room again", self.detector.problem)
+        set_aside(self.background_path)
+        if self.chart_background is not None:
+            self.chart_background.forget()
+
     # ----- the empty room ---------------------------------------------------------------------
     def capture_background(self, seconds: float) -> threading.Event:
-        """Measure the empty room over the next `seconds`; the returned event is set when done."""
+        """Measure the empty room over the next `seconds`; the returned event is set when done
+        (`capture` says whether it was taken or refused). Conflict while one is running."""
         with self._lock:
-            if self.detector.present:  # said by the operator, reported at once
-                self.detector.present = False
-                self._pending_change = True
-            self._capture_frames = []
+            if self._capture_frames is not None:
+                raise Conflict("an empty-room capture is running already; wait for it to end")
+            self._capture_frames, self._capture_fresh = [], []
             self._capture_needed = max(self.detector.settings.window_frames + 2, round(seconds * self.rate_hz))
             self._capture_done = threading.Event()
+            self.capture = CaptureResult("capturing", time.time(), round(self._capture_needed / self.rate_hz, 3))
             if self.chart_background is not None and self.chart_background_wanted:
                 self.chart_background.start_capture()
             return self._capture_done
 
-    def _finish_capture(self) -> None:
-        frames = np.stack(self._capture_frames)
-        self._capture_frames = None
-        w = self.detector.settings.window_frames
+    def _finish_capture(self) -> bool:
+        """Take the captured frames as the empty room if they look like one (True), else refuse
+        them: the old background stays, nothing is written."""
+        frames, fresh = np.stack(self._capture_frames), np.stack(self._capture_fresh)
+        self._capture_frames, self._capture_fresh = None, []
+        d = self.detector
+        check = check_empty_room(frames, d.settings, rate_hz=self.rate_hz, fresh=fresh, ignore=d.background.nuisance)
+        seconds = round(len(frames) / self.rate_hz, 3)
+        if not check.ok:
+            log.warning("empty-room capture refused: %s", check.reason)
+            self.capture = CaptureResult("refused", time.time(), seconds, f"not an empty room: {check.reason}",
+                                         check.variation, check.motion)
+            if self.chart_background is not None:
+                self.chart_background.abort_capture()
+            self._capture_done.set()
+            return False
+        w = d.settings.window_frames
         cs = np.concatenate([np.zeros((1,) + frames.shape[1:]), np.cumsum(frames, axis=0, dtype=np.float64)])
         m = (cs[w:] - cs[:-w]) / w
         background = Background(mean=m.mean(axis=0).astype(np.float32), var=np.maximum(m.var(axis=0), 1e-8).astype(np.float32))
-        self.detector.set_background(background)
-        self.detector.present = False
+        d.set_background(background)
+        d.present = False
         if self.chart_background is not None:
             self.chart_background.finish_capture()
         if self.background_path is not None:
             try:
                 self.background_path.parent.mkdir(parents=True, exist_ok=True)
-                self.detector.background.save(self.background_path)  # with the taps that change by themselves
+                d.background.save(self.background_path)  # with the taps that change by themselves
             except OSError as exc:
                 log.warning("could not keep the empty-room background in %s: %s", self.background_path, exc)
+        self.capture = CaptureResult("done", time.time(), seconds, None, check.variation, check.motion)
         self._capture_done.set()
+        return True
 
     @property
     def capturing(self) -> bool:
@@ -198,12 +246,17 @@ class RoomMonitor:
     def occupancy(self) -> dict:
         d = self.detector
         return {
-            "present": bool(d.present),
+            "present": d.present,
             "t": self.last_t if self.last_t is not None else time.time(),
             "since": self.t_changed,
             "presence_score": None if d.learning else round(d.score / d.settings.enter_score, 3),
             "background": "capturing" if self.capturing else ("learning" if d.learning else "known"),
             "rebaselines": d.rebaselines,
+            "relearns": d.relearns,
+            "problem": d.problem if d.learning else None,
+            "relearn_reason": d.problem,
+            "noise_ratio": d.variation,
+            "capture": None if self.capture is None else self.capture.to_dict(),
             "ignored_taps": 0 if d.background.nuisance is None else int(d.background.nuisance.sum()),
             "chart_background": (self.chart_background.describe()
                                  if self.chart_background is not None and self.chart_background_wanted else None),

@@ -91,7 +91,7 @@ class SuperframePipeline:
         model = self.model
         assert model is not None, "no model swapped in"
         presence = self._presence(epoch)
-        chart = self._chart(model, epoch) if presence.present else None
+        chart = self._chart(model, epoch) if presence.present is True else None
         if chart is not None and not np.isfinite(chart).all():
             self.stats.nonfinite_charts += 1
             return None
@@ -127,8 +127,8 @@ class SuperframePipeline:
         # no empty room known yet: the statistic measures against nothing, so none is reported
         score = None if (not self.presence_detection or self.room.detector.learning) else presence.score
         t_done = time.monotonic()
-        if not presence.present:
-            return self.estimator.absent(
+        if presence.present is not True:  # nobody, or not known: no coordinates
+            return self.estimator.absent(present=presence.present,
                 seq=epoch.seq, t=epoch.t, n_fresh=n_fresh, degraded=bool(epoch.degraded),
                 t_report_mono=float(epoch.t_last_report_monotonic), t_done_mono=t_done,
                 t_emit_mono=float(epoch.t_emit_monotonic), presence_score=score)
@@ -141,5 +141,9 @@ class SuperframePipeline:
     def _room_background_to(self, model: LoadedModel) -> None:
         """Give a complex_residual model the room's empty-room background when it has a newer one."""
         bg = self.room.chart_background
-        if model.needs_fp_index and bg is not None and bg.background is not None and bg.version != model.background_version:
+        if not model.needs_fp_index or bg is None or bg.version == model.background_version:
+            return
+        if bg.background is not None:
             model.use_room_background(bg.background, bg.source, bg.version)
+        elif model.background_source != "model":  # given up (`ChartBackground.forget`)
+            model.use_model_background(bg.version)

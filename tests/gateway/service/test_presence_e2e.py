@@ -36,6 +36,8 @@ def test_occupancy_through_the_gateway_with_a_measured_empty_room(walk_with_empt
     assert r.returncode == 0, r.stderr
     summary = json.loads(r.stdout.strip().splitlines()[-1])
     changes = summary["presence_changes"]
+    # the capture's 5 s are not known (they are checked first), then an empty room
+    assert summary["presence_unknown_s"] <= 5 and summary["presence_relearns"] == 0, summary
     assert changes["true"] == 3 and changes["missed"] == 0, summary
     assert changes["detected"] == changes["true"], summary  # no flapping
     assert changes["max_delay_s"] <= 1.0, summary
@@ -50,9 +52,11 @@ def test_without_an_empty_room_the_detector_learns_the_first_static_spell(walk_w
     r = pcc("replay", str(walk_with_empty_interval), "--speed", "max", "--quiet")
     assert r.returncode == 0, r.stderr
     summary = json.loads(r.stdout.strip().splitlines()[-1])
-    # the first ~12 s are reported occupied (the safe answer) until the room is learnt; then right
-    assert 0.70 <= summary["presence_seconds_right"] <= 0.95, summary
+    # the first seconds are not known (`present` null, never occupied) until the room is learnt
+    assert 4 <= summary["presence_unknown_s"] <= 12, summary
+    assert summary["presence_seconds_right"] >= 0.97, summary
     assert summary["presence_changes"]["max_delay_s"] <= 1.0, summary
+    assert summary["presence_changes"]["detected"] == summary["presence_changes"]["true"], summary
     # the chart's empty room is learnt in the empty seconds after presence learnt its own
     assert summary["chart_background"] == "learnt" and summary["mae_m"] <= 0.35, summary
 

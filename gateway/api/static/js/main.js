@@ -59,7 +59,7 @@ function onPosition(p) {
   if (p.chart) state.chartLog.push({ t: p.t, u: p.chart[0], v: p.chart[1] }); // null while nobody is there
   while (state.chartLog.length && state.chartLog[0].t < p.t - CHART_LOG_S) state.chartLog.shift();
   if (Array.isArray(p.zones)) zones.onOccupied(p.zones);
-  const present = p.present !== false && p.x !== null && p.y !== null;
+  const present = p.present !== false && p.present !== null && p.x !== null && p.y !== null;
   state.marker = { x: present ? p.x : null, y: present ? p.y : null, t: p.t, seq: p.seq, quality: p.quality,
     present: p.present, calibrated: p.calibrated };
   if (present) {
@@ -81,6 +81,10 @@ function readouts() {
     $("l-xy").textContent = "-";
     $("l-presence").textContent = `nobody${score}`;
     $("readout").textContent = `nobody in the room  #${p.seq}`;
+  } else if (p.present === null) {
+    $("l-xy").textContent = "-";
+    $("l-presence").textContent = "not known yet (learning the empty room)";
+    $("readout").textContent = `learning the empty room  #${p.seq}`;
   } else if (p.x === null) {
     $("l-xy").textContent = p.chart ? `uncalibrated, chart (${p.chart[0].toFixed(3)}, ${p.chart[1].toFixed(3)})` : "-";
     $("l-presence").textContent = p.present === true ? `present${score}` : "-";
