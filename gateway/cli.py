@@ -106,8 +106,14 @@ def run_gateway(settings, config_path: Path | None = None, node_urls: str | None
         # in turns; with Python's 5 ms default a woken thread can wait several intervals for it.
         sys.setswitchinterval(settings.gil_switch_interval_s)
 
+        host, port = sock.getsockname()[:2]
+        # what Home Assistant links to: the listen address as a browser elsewhere reaches it
+        from pcc.gateway.service.identity import dashboard_url
+
+        dashboard = dashboard_url(settings.host, port, tls=settings.ssl_certfile is not None)
+
         async def main() -> None:
-            gateway = Gateway(settings, mesh, source_factory=source_factory, mqtt=mqtt)
+            gateway = Gateway(settings, mesh, source_factory=source_factory, mqtt=mqtt, dashboard_url=dashboard)
             await gateway.start()
             try:
                 app = create_app(settings, gateway=gateway)
@@ -119,7 +125,6 @@ def run_gateway(settings, config_path: Path | None = None, node_urls: str | None
                 for sig in (signal.SIGINT, signal.SIGTERM):  # stop serving, then stop the gateway
                     with contextlib.suppress(NotImplementedError, RuntimeError):
                         loop.add_signal_handler(sig, server.handle_exit, sig, None)
-                host, port = sock.getsockname()[:2]
                 url = f"{'https' if settings.ssl_certfile else 'http'}://{host}:{port}"
                 click.echo(f"pcc gateway listening on {url} (dashboard {url}/, API docs {url}/docs)", err=True)
                 t = gateway.estimator.transform
@@ -127,7 +132,8 @@ def run_gateway(settings, config_path: Path | None = None, node_urls: str | None
                            f"{'calibrated from ' + t.source if t else 'uncalibrated'}, "
                            f"database {settings.database_url() if not settings.db_url else 'from --db'}", err=True)
                 if gateway.mqtt is not None:
-                    click.echo(f"mqtt {mqtt.redacted_url()}, topics {gateway.mqtt.topics.base}/...", err=True)
+                    click.echo(f"mqtt {mqtt.redacted_url()}, topics {gateway.mqtt.topics.base}/... "
+                               f"(gateway id {gateway.mqtt.settings.gateway_id})", err=True)
                 if banner:
                     click.echo(banner, err=True)
                 await server.serve(sockets=[sock])

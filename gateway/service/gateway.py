@@ -36,6 +36,7 @@ from pcc.gateway.service.health import (
     PositionsHealth,
     ZonesHealth,
 )
+from pcc.gateway.service.identity import stable_gateway_id
 from pcc.gateway.service.mqtt.publisher import MqttPublisher
 from pcc.gateway.service.mqtt.settings import MqttSettings
 from pcc.gateway.service.pipeline.calibrator import Calibrator
@@ -61,6 +62,8 @@ __all__ = ["Gateway", "SHIPPED_MODEL_DIR", "find_default_model"]
 
 log = logging.getLogger("pcc.gateway")
 
+CAPTURE_COMMAND_S = 5.0  # how long the capture button measures the empty room
+
 
 class Gateway:
     """The running service. Build it, `await start()`, feed it as an `EpochSink`, `await stop()`.
@@ -73,14 +76,16 @@ class Gateway:
         fed by hand (tests) through `on_epoch`.
     store : an open database; by default one is opened (and migrated) from the settings.
     mqtt : the MQTT publisher's settings (docs/mqtt.md); None or without a URL: no MQTT.
+    dashboard_url : where the dashboard is served (Home Assistant's link to it), when known.
     """
 
     def __init__(self, settings: ServeSettings, mesh: MeshSpec, *, source_factory: SourceFactory | None = None,
-                 store: Store | None = None, mqtt: MqttSettings | None = None) -> None:
+                 store: Store | None = None, mqtt: MqttSettings | None = None, dashboard_url: str | None = None) -> None:
         self.settings = settings
         self.mesh = mesh
         self.room_plan = RoomPlan.resolve(settings, mesh)
         self.mqtt_settings = mqtt
+        self.dashboard_url = dashboard_url
         self._source_factory = source_factory
         self.store = store
         self._own_store = store is None
@@ -158,7 +163,11 @@ class Gateway:
                        asyncio.create_task(self.mesh_events.run(), name="pcc-mesh-events"),
                        asyncio.create_task(self.zones.run(s.position_log_flush_s), name="pcc-zone-events")]
         if self.mqtt_settings is not None and self.mqtt_settings.enabled:
-            self.mqtt = MqttPublisher(self.mqtt_settings, self.bus, frame_rate_hz=self.mesh.frame_rate_hz)
+            gateway_id = stable_gateway_id(s.data_dir, self.mqtt_settings.gateway_id)
+            self.mqtt_settings = self.mqtt_settings.resolved(gateway_id, self.dashboard_url)
+            self.mqtt = MqttPublisher(self.mqtt_settings, self.bus, frame_rate_hz=self.mesh.frame_rate_hz,
+                                      commands={"capture_empty_room": self._capture_command,
+                                                "restart_acquisition": self._restart_command})
             self.zones.listeners.append(self.mqtt.set_zones)
             self.mqtt.set_zones(self.zones.zones(), self.zones.occupancy())
             await self.mqtt.start()
@@ -191,6 +200,30 @@ class Gateway:
                     await part.flush()
             if self._own_store:
                 self.store.close()
+
+    # ----- commands (MQTT, from Home Assistant's buttons) ----------------------------------
+    async def _capture_command(self, payload: str) -> None:
+        """`capture_empty_room`: as `POST /occupancy/background` (payload `PRESS`, or the seconds);
+        how it ended shows in the diagnostics (`capture`, and the reason when refused)."""
+        try:
+            seconds = min(max(float(payload), 1.0), 120.0)
+        except ValueError:
+            seconds = CAPTURE_COMMAND_S
+        self.room.capture_background(seconds)
+
+    async def _restart_command(self, payload: str) -> None:
+        await self.restart_acquisition()
+
+    async def restart_acquisition(self) -> None:
+        """Stop the epoch source and start a new one from the same factory (the nodes' sessions
+        anew), through `EpochSource` alone."""
+        if self._source_factory is None or self.source is None:
+            return
+        log.warning("restarting the acquisition")
+        with contextlib.suppress(Exception):
+            await self.source.stop()
+        self.source = self._source_factory(self)
+        await self.source.start()
 
     # ----- models --------------------------------------------------------------------------
     @property

@@ -106,6 +106,8 @@ class MqttHealth(BaseModel):
     dropped: dict[str, int] = Field(description="bus (publisher behind), disconnected (positions while the broker "
                                     "was away), buffer (events past the outage buffer)")
     position_rate_hz: float
+    commands: dict[str, int] = Field(default_factory=dict, description="commands received on "
+                                     "<prefix>/<id>/command/<name>, by name")
 
 
 class ChartBackgroundHealth(BaseModel):

@@ -20,6 +20,12 @@ loop do the rest:
 While disconnected, positions are not kept (they would be stale) but counted as dropped; events
 wait in the buffer (the oldest dropped past `buffer_size`, counted); occupancy needs no buffer,
 its latest state is sent at reconnect.
+
+Room presence has three states: `ON`, `OFF`, and `None` while the detector does not know (Home
+Assistant shows unknown); the zones say `None` too then. The health snapshots become the retained
+diagnostics topic (`mqtt.diagnostics`). Commands arrive on `<prefix>/<id>/command/<name>` (the
+buttons of the discovery document) and go to the handlers the gateway gave; a retained command
+is ignored (it would run again at every reconnect), and so is an empty one (it clears a retained one).
 """
 
 from __future__ import annotations
@@ -31,19 +37,22 @@ import logging
 import math
 import ssl
 from collections import OrderedDict, deque
-from collections.abc import Sequence
+from collections.abc import Awaitable, Callable, Mapping, Sequence
 from dataclasses import dataclass
 
 from pcc import __version__
 from pcc.constants import SUPERFRAME_RATE_HZ
-from pcc.gateway.service.events import Event, OccupancyEvent, PositionEvent, Topic, ZoneEvent
+from pcc.gateway.service.events import Event, HealthEvent, OccupancyEvent, PositionEvent, Topic, ZoneEvent
+from pcc.gateway.service.mqtt.diagnostics import diagnostics_of
 from pcc.gateway.service.mqtt.discovery import ZoneRef, discovery_payload, discovery_topic
 from pcc.gateway.service.mqtt.settings import MqttSettings
 from pcc.gateway.service.mqtt.topics import Topics
 
 log = logging.getLogger("pcc.gateway.mqtt")
 
-BUS_TOPICS = (Topic.POSITION, Topic.ZONE, Topic.OCCUPANCY)
+BUS_TOPICS = (Topic.POSITION, Topic.ZONE, Topic.OCCUPANCY, Topic.HEALTH)
+#: a command handler: takes the message's payload text (`PRESS` from a button)
+CommandHandler = Callable[[str], Awaitable[None]]
 QOS_STATE = 1  # status, occupancy, events, discovery: delivered at least once
 QOS_POSITION = 0  # positions: the next one replaces a lost one
 
@@ -83,8 +92,9 @@ class Throttle:
         return False
 
 
-def _on_off(value: bool) -> str:
-    return "ON" if value else "OFF"
+def _on_off(value: bool | None) -> str:
+    """ON, OFF, or `None`: not known (Home Assistant's MQTT binary_sensor shows unknown)."""
+    return "None" if value is None else ("ON" if value else "OFF")
 
 
 @dataclass
@@ -104,12 +114,17 @@ class Outbox:
     """
 
     def __init__(self, topics: Topics, *, position_rate_hz: float, frame_rate_hz: float = SUPERFRAME_RATE_HZ,
-                 buffer_size: int = 1000) -> None:
+                 buffer_size: int = 1000, diagnostics_interval_s: float = 10.0) -> None:
         self.topics = topics
         self.throttle = Throttle(position_rate_hz, frame_rate_hz)
         self._connected = False
         self.stats = OutboxStats()
         self._present: bool | None = None
+        self._present_said = False  # `_present` holds something heard (None is a state of its own)
+        self._diagnostics: str | None = None
+        self._diagnostics_states: tuple | None = None
+        self._diagnostics_t = -math.inf
+        self.diagnostics_interval_s = float(diagnostics_interval_s)
         self._zone_names: dict[int, str] = {}
         self._zone_occupied: dict[int, bool] = {}
         self._removed_zones: set[int] = set()
@@ -139,6 +154,8 @@ class Outbox:
             self._on_zone_event(event)
         elif isinstance(event, OccupancyEvent):
             self._set_present(event.present)
+        elif isinstance(event, HealthEvent):
+            self._on_health(event)
 
     def _on_position(self, event: PositionEvent) -> None:
         position = event.position
@@ -160,17 +177,37 @@ class Outbox:
         self.stats.events_queued += 1
         self._push(Outgoing(self.topics.event, event.json, QOS_STATE, False))
 
-    def _set_present(self, present: bool) -> None:
-        if present != self._present:
-            self._present = present
-            self._dirty[self.topics.occupancy] = _on_off(present)
+    def _on_health(self, event: HealthEvent) -> None:
+        """The diagnostics topic: at once when a state in it changed, else every interval."""
+        diagnostics = diagnostics_of(event.health)
+        states = diagnostics.states()
+        if states == self._diagnostics_states and diagnostics.t - self._diagnostics_t < self.diagnostics_interval_s:
+            return
+        self._diagnostics_states, self._diagnostics_t = states, diagnostics.t
+        self._diagnostics = json.dumps(diagnostics.to_dict(), separators=(",", ":"))
+        self._dirty[self.topics.diagnostics] = self._diagnostics
+
+    def _set_present(self, present: bool | None) -> None:
+        if self._present_said and present == self._present:
+            return
+        unknown = self._present_said and self._present is None
+        self._present, self._present_said = present, True
+        self._dirty[self.topics.occupancy] = _on_off(present)
+        if unknown != (present is None):  # the zones are not known either while the room is not
+            for zone_id in self._zone_names:
+                self._dirty[self.topics.zone_occupancy(zone_id)] = self._zone_payload(zone_id)
+
+    def _zone_payload(self, zone_id: int) -> str:
+        if self._present_said and self._present is None:
+            return _on_off(None)
+        return _on_off(self._zone_occupied.get(zone_id, False))
 
     def _set_zone(self, zone_id: int, occupied: bool) -> None:
         if zone_id not in self._zone_names:
             return
         if self._zone_occupied.get(zone_id) != occupied:
             self._zone_occupied[zone_id] = occupied
-            self._dirty[self.topics.zone_occupancy(zone_id)] = _on_off(occupied)
+            self._dirty[self.topics.zone_occupancy(zone_id)] = self._zone_payload(zone_id)
 
     def set_zones(self, zones: Sequence[ZoneRef], occupied: dict[int, bool] | None = None) -> None:
         """The zones now defined (after an API change): new ones get a retained state, removed
@@ -189,7 +226,7 @@ class Outbox:
             state = bool(occupied.get(zone_id, self._zone_occupied.get(zone_id, False)))
             if zone_id not in self._zone_occupied or self._zone_occupied[zone_id] != state:
                 self._zone_occupied[zone_id] = state
-                self._dirty[self.topics.zone_occupancy(zone_id)] = _on_off(state)
+                self._dirty[self.topics.zone_occupancy(zone_id)] = self._zone_payload(zone_id)
         if changed:
             self.discovery_dirty = True
 
@@ -210,11 +247,12 @@ class Outbox:
         """Every retained state as it is now, for a fresh connection (pending changes included)."""
         self._dirty.clear()
         out = []
-        if self._present is not None:
+        if self._present_said:
             out.append(Outgoing(self.topics.occupancy, _on_off(self._present), QOS_STATE, True))
         for zone_id in sorted(self._zone_names):
-            out.append(Outgoing(self.topics.zone_occupancy(zone_id), _on_off(self._zone_occupied.get(zone_id, False)),
-                                QOS_STATE, True))
+            out.append(Outgoing(self.topics.zone_occupancy(zone_id), self._zone_payload(zone_id), QOS_STATE, True))
+        if self._diagnostics is not None:
+            out.append(Outgoing(self.topics.diagnostics, self._diagnostics, QOS_STATE, True))
         for zone_id in sorted(self._removed_zones):
             out.append(Outgoing(self.topics.zone_occupancy(zone_id), "", QOS_STATE, True))
         return out
@@ -250,14 +288,19 @@ class MqttPublisher:
     """
 
     def __init__(self, settings: MqttSettings, bus, *, frame_rate_hz: float = SUPERFRAME_RATE_HZ,
-                 sw_version: str = __version__) -> None:
+                 sw_version: str = __version__, commands: Mapping[str, CommandHandler] | None = None) -> None:
+        """`settings` with the gateway id resolved (`MqttSettings.resolved`); `commands`: name ->
+        handler of `<prefix>/<id>/command/<name>`."""
         if not settings.enabled:
             raise ValueError("MQTT settings without a URL")
+        if not settings.gateway_id:
+            raise ValueError("MQTT settings without a gateway id (MqttSettings.resolved)")
         self.settings = settings
         self.bus = bus
+        self.commands = dict(commands or {})
         self.topics = Topics(settings.topic_prefix, settings.gateway_id)
         self.outbox = Outbox(self.topics, position_rate_hz=settings.position_rate_hz, frame_rate_hz=frame_rate_hz,
-                             buffer_size=settings.buffer_size)
+                             buffer_size=settings.buffer_size, diagnostics_interval_s=settings.diagnostics_interval_s)
         self.stats = ConnectionStats()
         self.sw_version = sw_version
         self._wake = asyncio.Event()
@@ -265,6 +308,8 @@ class MqttPublisher:
         self._discovery_requested = False
         self._subscription = None
         self._tasks: list[asyncio.Task] = []
+        self._command_tasks: set[asyncio.Task] = set()
+        self.commands_received: dict[str, int] = {}
 
     # ----- life cycle ----------------------------------------------------------------------
     async def start(self) -> None:
@@ -317,6 +362,7 @@ class MqttPublisher:
             "dropped": {"bus": sub.dropped if sub else 0, "disconnected": o.positions_dropped_disconnected,
                         "buffer": o.dropped_buffer},
             "position_rate_hz": self.settings.position_rate_hz,
+            "commands": dict(self.commands_received),
         }
 
     # ----- consume: bus -> outbox ----------------------------------------------------------
@@ -389,7 +435,9 @@ class MqttPublisher:
         if not s.discovery:
             return
         payload = discovery_payload(gateway_id=s.gateway_id, topics=self.topics, zones=self.outbox.zones(),
-                                    removed_zone_ids=self.outbox.removed_zones(), sw_version=self.sw_version)
+                                    removed_zone_ids=self.outbox.removed_zones(), sw_version=self.sw_version,
+                                    device_name=s.device_name, configuration_url=s.configuration_url,
+                                    position_rate_hz=s.position_rate_hz)
         await self._publish(client, Outgoing(discovery_topic(s.discovery_prefix, s.gateway_id),
                                              json.dumps(payload, separators=(",", ":")), QOS_STATE, True))
         self.stats.discovery_published += 1
@@ -402,6 +450,9 @@ class MqttPublisher:
         listener = None
         if self.settings.discovery:
             await client.subscribe(f"{self.settings.discovery_prefix}/status", qos=1)
+        if self.commands:
+            await client.subscribe(self.topics.commands, qos=1)
+        if self.settings.discovery or self.commands:
             listener = asyncio.create_task(self._listen(client), name="mqtt-listen")
         try:
             while True:
@@ -430,12 +481,38 @@ class MqttPublisher:
                     await listener
 
     async def _listen(self, client) -> None:
-        """Home Assistant's birth message (`online` on its status topic) asks for discovery again."""
+        """Home Assistant's birth message (`online` on its status topic) asks for discovery again;
+        a message on a command topic runs its handler."""
+        command_base = self.topics.command("")
         async for message in client.messages:
             payload = message.payload.decode(errors="replace") if isinstance(message.payload, bytes) else str(message.payload)
-            if payload.strip() == "online":
+            topic = str(message.topic)
+            if topic.startswith(command_base):
+                self._command(topic.removeprefix(command_base), payload, bool(message.retain))
+            elif payload.strip() == "online":
                 self._discovery_requested = True
                 self._wake.set()
+
+    def _command(self, name: str, payload: str, retained: bool) -> None:
+        """Run a command's handler as its own task (a capture takes seconds; the listener goes on)."""
+        handler = self.commands.get(name)
+        if not payload.strip():  # an empty message clears a retained one: no command
+            return
+        if retained or handler is None:
+            log.warning("mqtt: %s command %r ignored", "retained" if retained else "unknown", name)
+            return
+        self.commands_received[name] = self.commands_received.get(name, 0) + 1
+        log.info("mqtt: command %s", name)
+        task = asyncio.create_task(self._run_command(name, handler, payload), name=f"mqtt-command-{name}")
+        self._command_tasks.add(task)
+        task.add_done_callback(self._command_tasks.discard)
+
+    @staticmethod
+    async def _run_command(name: str, handler: CommandHandler, payload: str) -> None:
+        try:
+            await handler(payload)
+        except Exception as exc:  # a refused command is the handler's to report (diagnostics)
+            log.warning("mqtt: command %s failed: %s", name, exc)
 
 
 def _drop_half_open(client) -> None:

@@ -8,7 +8,6 @@ command line, each winning over the one before. Unknown keys in the table are re
 from __future__ import annotations
 
 import re
-import socket
 from pathlib import Path
 from typing import Any
 from urllib.parse import unquote, urlsplit
@@ -20,12 +19,6 @@ from pcc.gateway.settings_file import load_table_settings
 
 _TOPIC_LEVEL = re.compile(r"^[A-Za-z0-9_-]+$")
 _TOPIC_PATH = re.compile(r"^[A-Za-z0-9_-]+(/[A-Za-z0-9_-]+)*$")
-
-
-def default_gateway_id() -> str:
-    """The host name, reduced to what a topic level and a Home Assistant id may hold."""
-    name = re.sub(r"[^a-z0-9_-]+", "_", socket.gethostname().lower()).strip("_")
-    return name or "gateway"
 
 
 class MqttSettings(BaseSettings):
@@ -42,7 +35,13 @@ class MqttSettings(BaseSettings):
     key_file: Path | None = Field(None, description="client key (mutual TLS)")
     tls_insecure: bool = Field(False, description="do not check the broker's host name against its certificate")
     topic_prefix: str = Field("pcc", description="topics are <topic_prefix>/<gateway_id>/...")
-    gateway_id: str = Field(default_factory=default_gateway_id, description="this gateway in topics and Home Assistant")
+    gateway_id: str | None = Field(None, description="this gateway in topics and Home Assistant; default: the id "
+                                   "made once and kept in <data_dir>/gateway_id (pcc.gateway.service.identity)")
+    device_name: str | None = Field(None, description="the Home Assistant device's name; default PCC gateway <id>")
+    configuration_url: str | None = Field(None, description="the dashboard's address in Home Assistant's device page; "
+                                          "default: the serve address")
+    diagnostics_interval_s: float = Field(10.0, gt=0, le=3600, description="diagnostics (links, rate, latency) are "
+                                          "published this often, and at once when a state in them changes")
     client_id: str | None = Field(None, description="MQTT client id; default pcc-<gateway_id>")
     position_rate_hz: float = Field(2.0, gt=0, le=1000, description="positions per second on MQTT; at or above "
                                     "the superframe rate (40) every position is sent")
@@ -66,8 +65,8 @@ class MqttSettings(BaseSettings):
 
     @field_validator("gateway_id")
     @classmethod
-    def _topic_level(cls, value: str) -> str:
-        if not _TOPIC_LEVEL.match(value):
+    def _topic_level(cls, value: str | None) -> str | None:
+        if value is not None and not _TOPIC_LEVEL.match(value):
             raise ValueError(f"{value!r}: letters, digits, '_' and '-' only (it is one topic level)")
         return value
 
@@ -130,6 +129,12 @@ class MqttSettings(BaseSettings):
 
     def effective_client_id(self) -> str:
         return self.client_id or f"pcc-{self.gateway_id}"
+
+    def resolved(self, gateway_id: str, configuration_url: str | None = None) -> MqttSettings:
+        """With the gateway's id (`pcc.gateway.service.identity`) and dashboard address filled in
+        where the settings left them open."""
+        return self.model_copy(update={"gateway_id": self.gateway_id or gateway_id,
+                                       "configuration_url": self.configuration_url or configuration_url})
 
     def redacted_url(self) -> str:
         return f"{'mqtts' if self.use_tls else 'mqtt'}://{self.host}:{self.port}"

@@ -34,3 +34,17 @@ class Topics:
 
     def zone_occupancy(self, zone_id: int) -> str:
         return f"{self.base}/zone/{int(zone_id)}/occupancy"
+
+    @property
+    def diagnostics(self) -> str:
+        """The gateway's diagnostics (`mqtt.diagnostics`), retained JSON."""
+        return f"{self.base}/diagnostics"
+
+    def command(self, name: str) -> str:
+        """Where Home Assistant (or anyone the broker's ACL lets write there) sends a command."""
+        return f"{self.base}/command/{name}"
+
+    @property
+    def commands(self) -> str:
+        """The subscription that takes every command."""
+        return f"{self.base}/command/+"

@@ -80,10 +80,13 @@ async def test_discovery_rate_occupancy_events_and_clean_stop(mosquitto):
 
         doc = json.loads((await _seen(rec, DISCOVERY)).payload)
         comps = doc["components"]
-        assert {k: v["platform"] for k, v in comps.items()} == {
+        platforms = {k: v["platform"] for k, v in comps.items()}
+        assert {k: platforms[k] for k in ("occupancy", "x", "y", "quality", "zone_event", "zone_1", "zone_2",
+                                          "capture_empty_room", "mesh")} == {
             "occupancy": "binary_sensor", "x": "sensor", "y": "sensor", "quality": "sensor",
-            "zone_event": "event", "zone_1": "binary_sensor", "zone_2": "binary_sensor"}
-        assert comps["x"]["unit_of_measurement"] == "m" and comps["x"]["state_class"] == "measurement"
+            "zone_event": "event", "zone_1": "binary_sensor", "zone_2": "binary_sensor",
+            "capture_empty_room": "button", "mesh": "binary_sensor"}
+        assert comps["x"]["unit_of_measurement"] == "m" and "state_class" not in comps["x"]
         assert comps["zone_1"]["state_topic"] == f"{BASE}/zone/1/occupancy"
         assert comps["zone_event"]["event_types"] == ["enter", "exit"]
         assert doc["availability"][0]["topic"] == f"{BASE}/status"
@@ -264,3 +267,39 @@ async def test_a_connection_lost_while_a_publish_waits_for_its_puback_is_noticed
         assert dropped_at[1] - dropped_at[0] < 2.0  # noticed and reconnected well inside the 10 s timeout
         assert "lost while a publish waited for its PUBACK" in pub.stats.last_error
         assert pub.stats.messages_published == 0  # the message in flight is not counted as sent
+
+
+async def test_commands_run_their_handler_and_a_retained_one_is_ignored(mosquitto):
+    """`<prefix>/<id>/command/<name>` from the broker to the gateway's handler (Home Assistant's
+    buttons); a retained command (it would run at every reconnect) and an unknown one do nothing."""
+    rec = Recorder(mosquitto.port)
+    got: list[str] = []
+    ran = asyncio.Event()
+
+    async def capture(payload: str) -> None:
+        got.append(payload)
+        ran.set()
+
+    async def failing(payload: str) -> None:
+        raise RuntimeError("refused")
+
+    # a command someone left retained: the broker hands it over at subscription, flagged retained
+    await asyncio.to_thread(rec.publish, f"{BASE}/command/capture_empty_room", "PRESS", True)
+    pub = MqttPublisher(_settings(mosquitto, discovery=False), Bus(),
+                        commands={"capture_empty_room": capture, "restart_acquisition": failing})
+    await pub.start()
+    try:
+        await _until(lambda: pub.stats.connected, CONNECT_WITHIN_S)
+        await _seen(rec, f"{BASE}/status")
+        await asyncio.sleep(0.3)  # the command subscription follows the birth message
+        assert got == [] and pub.snapshot()["commands"] == {}
+        await asyncio.to_thread(rec.publish, f"{BASE}/command/capture_empty_room", "", True)  # cleared
+        await asyncio.to_thread(rec.publish, f"{BASE}/command/unknown", "PRESS")
+        await asyncio.to_thread(rec.publish, f"{BASE}/command/restart_acquisition", "PRESS")  # fails: logged only
+        await asyncio.to_thread(rec.publish, f"{BASE}/command/capture_empty_room", "PRESS")
+        await asyncio.wait_for(ran.wait(), 5)
+        assert got == ["PRESS"] and pub.stats.connected
+        assert pub.snapshot()["commands"] == {"restart_acquisition": 1, "capture_empty_room": 1}
+    finally:
+        await pub.stop()
+        rec.close()

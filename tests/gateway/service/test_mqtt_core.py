@@ -91,22 +91,111 @@ def test_outbox_zone_removal_clears_the_retained_state_and_asks_for_discovery():
 
 def test_discovery_document():
     doc = discovery_payload(gateway_id="gw", topics=TOPICS, zones=[ZoneRef(4, "Sofa"), ZoneRef(2, "Desk")],
-                            removed_zone_ids=[9, 2], sw_version="1.2")
+                            removed_zone_ids=[9, 2], sw_version="1.2", configuration_url="http://gw.local:8000/")
     assert discovery_topic("homeassistant", "gw") == "homeassistant/device/gw/config"
     c = doc["components"]
-    assert list(c) == ["occupancy", "x", "y", "quality", "zone_event", "zone_2", "zone_4", "zone_9"]
+    assert list(c)[:5] == ["occupancy", "x", "y", "quality", "zone_event"]
+    assert list(c)[-3:] == ["zone_2", "zone_4", "zone_9"]
+    assert {"links_up", "superframe_rate", "node_losses", "inference_latency", "mesh", "environment_change",
+            "empty_room", "empty_room_problem", "capture", "capture_empty_room", "restart_acquisition"} <= set(c)
     assert c["occupancy"]["device_class"] == "occupancy" and c["occupancy"]["state_topic"] == "pcc/gw/occupancy"
     assert c["zone_4"]["state_topic"] == "pcc/gw/zone/4/occupancy" and c["zone_4"]["name"] == "Sofa occupancy"
     assert c["zone_9"] == {"platform": "binary_sensor"}  # removed: platform only
     for axis in ("x", "y"):
-        assert c[axis]["unit_of_measurement"] == "m" and c[axis]["state_class"] == "measurement"
+        assert c[axis]["unit_of_measurement"] == "m" and "state_class" not in c[axis]  # no statistics of coordinates
         assert c[axis]["state_topic"] == "pcc/gw/position" and axis in c[axis]["value_template"]
-    assert c["quality"]["state_class"] == "measurement"
-    assert c["zone_event"]["platform"] == "event" and "event_type" in c["zone_event"]["value_template"]
+        assert c[axis]["expire_after"] == 5 and c[axis]["availability_mode"] == "all"
+        assert [a["topic"] for a in c[axis]["availability"]] == ["pcc/gw/status", "pcc/gw/position"]
+    assert "state_class" not in c["quality"] and c["quality"]["entity_category"] == "diagnostic"
+    assert c["zone_event"]["platform"] == "event" and "zone_name" in c["zone_event"]["value_template"]
+    # every entity names its own QoS (a device-level qos is ignored by Home Assistant) and entity id
+    for key, component in c.items():
+        if key != "zone_9":
+            assert "qos" in component and component["object_id"] == component["unique_id"], key
+    assert "qos" not in doc
+    assert c["capture_empty_room"]["command_topic"] == "pcc/gw/command/capture_empty_room"
+    assert c["capture_empty_room"]["retain"] is False and c["restart_acquisition"]["device_class"] == "restart"
+    assert c["mesh"]["device_class"] == "problem" and c["mesh"]["state_topic"] == "pcc/gw/diagnostics"
     assert doc["availability"] == [{"topic": "pcc/gw/status", "payload_available": "online",
                                     "payload_not_available": "offline"}]
     assert doc["origin"]["name"] == "pcc-gateway" and doc["device"]["sw_version"] == "1.2"
+    assert doc["device"]["serial_number"] == "gw" and doc["device"]["configuration_url"] == "http://gw.local:8000/"
     json.dumps(doc)
+
+
+def test_outbox_says_none_while_presence_is_not_known():
+    """Learning: the room and its zones are `None` (Home Assistant: unknown), never a guess."""
+    box = Outbox(TOPICS, position_rate_hz=2.0)
+    box.connected = True
+    box.set_zones([ZoneRef(1, "desk")])
+    box.on_event(_pos(10.0, x=None, present=None))
+    retained = {o.topic: o.payload for o in box.take() if o.retain}
+    assert retained == {"pcc/gw/occupancy": "None", "pcc/gw/zone/1/occupancy": "None"}
+    assert {o.topic: o.payload for o in box.retained_snapshot()} == retained
+    box.on_event(_pos(10.5, x=None, present=False))
+    assert {o.topic: o.payload for o in box.take() if o.retain} == {"pcc/gw/occupancy": "OFF",
+                                                                    "pcc/gw/zone/1/occupancy": "OFF"}
+    box.on_event(_pos(11.0, present=True, zones=[1]))
+    assert {o.topic: o.payload for o in box.take() if o.retain} == {"pcc/gw/occupancy": "ON",
+                                                                    "pcc/gw/zone/1/occupancy": "ON"}
+
+
+def test_outbox_diagnostics_on_a_state_change_at_once_else_every_interval():
+    from pcc.gateway.service.events import HealthEvent
+
+    box = Outbox(TOPICS, position_rate_hz=2.0, diagnostics_interval_s=10.0)
+    box.connected = True
+    health = _health(t=100.0)
+    box.on_event(HealthEvent(health))
+    first = [json.loads(o.payload) for o in box.take() if o.topic == "pcc/gw/diagnostics"]
+    assert first and first[0]["links_up"] == 2 and first[0]["mesh_degraded"] is False and first[0]["presence"] == "known"
+    box.on_event(HealthEvent(_health(t=101.0)))
+    assert box.take() == []  # the same states a second later: not yet
+    refused = _health(t=101.5, capture={"state": "refused", "t": 101.4, "seconds": 5.0, "reason": "not an empty room: x",
+                                        "variation": 4.0, "motion": 5.0})
+    box.on_event(HealthEvent(refused))
+    out = [json.loads(o.payload) for o in box.take() if o.topic == "pcc/gw/diagnostics"]
+    assert out[0]["capture"] == "refused" and out[0]["capture_reason"] == "not an empty room: x"
+    box.on_event(HealthEvent(_health(t=112.0, age=200, capture=refused.occupancy.capture.model_dump())))
+    out = [json.loads(o.payload) for o in box.take() if o.topic == "pcc/gw/diagnostics"]
+    assert out[0]["mesh_degraded"] is True and out[0]["mesh_problem"] == "1 of 2 links down"
+
+
+def _health(*, t: float, age: int = 0, capture: dict | None = None):
+    from pcc.gateway.contract import LinkHealth
+    from pcc.gateway.service.health import GatewayHealth
+
+    links = [LinkHealth(link=name, tx=0, rx=1, reports=10, reports_per_s=40.0, missing=0, late=0, duplicate=0,
+                        age_frames=a, last_seen=t) for name, a in (("0-1", 0), ("0-2", age))]
+    return GatewayHealth.model_validate({
+        "t": t, "running": True, "nodes": [], "links": [lk.model_dump() for lk in links], "superframe": None,
+        "positions": {"rate_hz": 40.0, "published": 10, "seq": 1},
+        "inference": {"submitted": 1, "processed": 1, "skipped": 0, "errors": 0, "last_error": None,
+                      "nonfinite_charts": 0, "latency_ms_p50": None, "latency_ms_p99": None, "from_emit_ms_p50": None,
+                      "from_emit_ms_p99": None, "compute_ms_p50": 0.5, "compute_ms_p99": None, "threads": 1},
+        "model": None, "calibration": None, "clients": {"subscribers": 0, "dropped_messages": 0},
+        "position_log": {}, "mesh_events": {},
+        "occupancy": {"present": False, "t": t, "since": None, "presence_score": 0.5, "background": "known",
+                      "rebaselines": 0, "capture": capture},
+        "environment_change": {"score": 0.01, "threshold": 0.2, "warning": False, "message": None},
+    })
+
+
+def test_the_gateway_id_is_made_once_and_kept(tmp_path, monkeypatch):
+    from pcc.gateway.service import identity
+
+    made = identity.stable_gateway_id(tmp_path / "a")
+    assert len(made) == 10 and (tmp_path / "a" / "gateway_id").read_text().strip() == made
+    monkeypatch.setattr(identity.socket, "gethostname", lambda: "Renamed Host")  # renaming the host changes nothing
+    assert identity.stable_gateway_id(tmp_path / "a") == made
+    assert identity.stable_gateway_id(tmp_path / "a", "office") == "office"  # configured wins
+    # a data directory from before ids were kept: the id it had then, the host name
+    (tmp_path / "old").mkdir()
+    (tmp_path / "old" / "pcc.db").write_bytes(b"")
+    assert identity.stable_gateway_id(tmp_path / "old") == "renamed_host"
+    assert identity.stable_gateway_id(tmp_path / "old") == "renamed_host"
+    assert identity.dashboard_url("127.0.0.1", 8000) == "http://127.0.0.1:8000/"
+    assert identity.dashboard_url("0.0.0.0", 8443, tls=True).startswith("https://")
 
 
 def test_settings_from_file_env_and_options(tmp_path, monkeypatch):
