@@ -6,7 +6,7 @@ PIP := $(BIN)/python -m pip
 CONSTRAINTS := -c constraints.txt
 PY_SOURCES := pcc simulator firmware_protocol gateway runtime models tests bench docker setup.py
 
-.PHONY: demo test bench figures docker-test lint model experiments venv venv-dev system-deps clean
+.PHONY: demo test bench figures docker-test lint model experiments venv venv-dev system-deps ha-venv clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -30,6 +30,11 @@ venv-dev: $(VENV)/.stamp-dev
 system-deps:
 	@bash .ci/system-deps.sh || [ -z "$$PCC_REQUIRE" ]
 
+# Home Assistant (Python 3.13, its own .venv-ha, pinned in .ci/ha-requirements.txt) for the test that
+# runs one against the gateway; built once, then a hash check. Missing: that test skips locally.
+ha-venv:
+	@bash .ci/ha-venv.sh || [ -z "$$PCC_REQUIRE" ]
+
 demo: $(VENV)/.stamp-run
 	$(BIN)/pcc demo
 
@@ -38,7 +43,7 @@ demo: $(VENV)/.stamp-run
 # `realtime` ones (40 Hz streams, deadlines, a browser following a walk) alone, so that nothing
 # competes with them for the CPU. The second pass runs even when the first fails.
 TEST_WORKERS ?= 2
-test: $(VENV)/.stamp-dev system-deps
+test: $(VENV)/.stamp-dev system-deps ha-venv
 	$(BIN)/ruff check $(PY_SOURCES)
 	@status=0; \
 	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadfile -m "not slow and not realtime" --durations=15 || status=$$?; \
@@ -88,4 +93,4 @@ experiments: $(VENV)/.stamp-dev
 	if [ -n "$$failed" ]; then echo "experiments that did not finish:$$failed" >&2; exit 1; fi
 
 clean:
-	rm -rf $(VENV) .pytest_cache .ruff_cache .hypothesis
+	rm -rf $(VENV) .venv-ha .pytest_cache .ruff_cache .hypothesis

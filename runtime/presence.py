@@ -82,6 +82,7 @@ class PresenceSettings:
     check_after_s: float = 2.0  # receiver noise measured this long before a background is judged by it
     moving_empty_s: float = 3.0  # "empty" but moving beyond the noise this long of ...
     moving_window_s: float = 10.0  # ... the last this many seconds: the background misses someone
+    moving_hold_s: float = 0.5  # without an empty room: moving beyond the noise this long is someone there
 
     def to_dict(self) -> dict:
         return dict(vars(self))
@@ -329,6 +330,7 @@ class PresenceDetector:
         self._alpha = 1.0 / max(1.0, s.adapt_tau_s * rate_hz)
         self._check_every = max(1, round(rate_hz))  # the background's spread is judged once a second
         self._moving_alpha = 1.0 / max(1.0, s.moving_window_s * rate_hz)
+        self._moving_s = 0.0  # how long the room has been moving beyond the noise (while learning)
         self.present: bool | None = None
         self.score = 0.0
         self._above_s = 0.0
@@ -386,10 +388,17 @@ class PresenceDetector:
         `fresh_mask` (L,) bool: the links whose report arrived this superframe (the receiver
         noise is measured on those; default: the usable ones)."""
         s = self.settings
+        if fresh_mask is not None and 2 * np.count_nonzero(fresh_mask) <= len(fresh_mask):
+            # most reports late (a host stall, the mesh behind): held windows repeat what was seen,
+            # and what arrives late after them lands in the wrong windows; this superframe tells nothing
+            self._previous = None
+            return PresenceState(self.present, self.score / s.enter_score, False)
         if usable_mask is not None and (usable := np.count_nonzero(usable_mask)) < len(usable_mask):
-            if 2 * usable <= len(usable_mask):
-                # most links lost (a node gone, a host stall): standing in the background's values
-                # they would outvote the links that see someone; this superframe tells nothing
+            # most links lost (or any, while no background stands in for them)
+            if 2 * usable <= len(usable_mask) or self.learning:
+                # a node gone, a host stall: standing in the background's values the lost links
+                # would outvote those that see someone (and there is no background to stand in
+                # while learning); this superframe tells nothing
                 self._previous = None
                 return PresenceState(self.present, self.score / s.enter_score, False)
             mag = np.where(np.asarray(usable_mask)[:, None], mag, self.background.mean)  # a lost link: no evidence
@@ -478,7 +487,9 @@ class PresenceDetector:
         """No empty room known: a room that moves is occupied; one static long enough is learnt."""
         if lagged is None or not self.noise_known:
             return
-        if self._noise_motion(m, lagged) > self.settings.empty_motion_max:
+        moving = self._noise_motion(m, lagged) > self.settings.empty_motion_max
+        self._moving_s = self._moving_s + dt if moving else 0.0
+        if self._moving_s >= self.settings.moving_hold_s:
             self.present = True
         self._static_step(m, dt, lagged)
 

@@ -139,6 +139,9 @@ class Gateway:
         self._loop = asyncio.get_running_loop()
         self._loop_thread = threading.get_ident()
         s = self.settings
+        if self.mqtt_settings is not None and self.mqtt_settings.enabled:  # before the database: see identity.py
+            gateway_id = stable_gateway_id(s.data_dir, self.mqtt_settings.gateway_id)
+            self.mqtt_settings = self.mqtt_settings.resolved(gateway_id, self.dashboard_url)
         if self.store is None:
             url = s.database_url()
             if url.startswith("sqlite:///") and not s.db_url:
@@ -163,8 +166,6 @@ class Gateway:
                        asyncio.create_task(self.mesh_events.run(), name="pcc-mesh-events"),
                        asyncio.create_task(self.zones.run(s.position_log_flush_s), name="pcc-zone-events")]
         if self.mqtt_settings is not None and self.mqtt_settings.enabled:
-            gateway_id = stable_gateway_id(s.data_dir, self.mqtt_settings.gateway_id)
-            self.mqtt_settings = self.mqtt_settings.resolved(gateway_id, self.dashboard_url)
             self.mqtt = MqttPublisher(self.mqtt_settings, self.bus, frame_rate_hz=self.mesh.frame_rate_hz,
                                       commands={"capture_empty_room": self._capture_command,
                                                 "restart_acquisition": self._restart_command})

@@ -119,8 +119,10 @@ class Outbox:
         self.throttle = Throttle(position_rate_hz, frame_rate_hz)
         self._connected = False
         self.stats = OutboxStats()
+        # not known until the pipeline says: a connection before the first position replaces the
+        # previous run's retained state with `None`, not leaves it standing
         self._present: bool | None = None
-        self._present_said = False  # `_present` holds something heard (None is a state of its own)
+        self._present_said = True
         self._diagnostics: str | None = None
         self._diagnostics_states: tuple | None = None
         self._diagnostics_t = -math.inf

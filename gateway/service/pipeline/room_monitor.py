@@ -116,6 +116,7 @@ class RoomMonitor:
         self._lock = threading.Lock()
         self._capture_frames: list[np.ndarray] | None = None
         self._capture_fresh: list[np.ndarray] = []
+        self._capture_seen = 0  # superframes since the capture started, lost links or not
         self._capture_needed = 0
         self._capture_done = threading.Event()
         self.capture: CaptureResult | None = None
@@ -136,10 +137,15 @@ class RoomMonitor:
         if self._capture_frames is not None:  # read without the lock: set by one call, rarely
             with self._lock:
                 if self._capture_frames is not None:  # the operator keeps the room empty meanwhile
-                    self._capture_frames.append(mag)
-                    self._capture_fresh.append(np.asarray(epoch.link_mask, bool))
+                    self._capture_seen += 1
+                    if np.all(epoch.usable_mask):  # a lost link's window is zeros: no empty room
+                        self._capture_frames.append(mag)
+                        self._capture_fresh.append(np.asarray(epoch.link_mask, bool))
                     if len(self._capture_frames) >= self._capture_needed and self._finish_capture():
                         state = PresenceState(False, state.score, state.changed or state.present is not False)
+                    elif self._capture_frames is not None and self._capture_seen >= 2 * self._capture_needed:
+                        self._refuse_capture(f"links were lost in {self._capture_seen - len(self._capture_frames)} "
+                                             f"of {self._capture_seen} superframes")
         chart_bg = self.chart_background
         if chart_bg is not None and self.chart_background_wanted:
             # only superframes presence is sure are empty teach the chart its empty room
@@ -171,7 +177,7 @@ class RoomMonitor:
         with self._lock:
             if self._capture_frames is not None:
                 raise Conflict("an empty-room capture is running already; wait for it to end")
-            self._capture_frames, self._capture_fresh = [], []
+            self._capture_frames, self._capture_fresh, self._capture_seen = [], [], 0
             self._capture_needed = max(self.detector.settings.window_frames + 2, round(seconds * self.rate_hz))
             self._capture_done = threading.Event()
             self.capture = CaptureResult("capturing", time.time(), round(self._capture_needed / self.rate_hz, 3))
@@ -188,12 +194,7 @@ class RoomMonitor:
         check = check_empty_room(frames, d.settings, rate_hz=self.rate_hz, fresh=fresh, ignore=d.background.nuisance)
         seconds = round(len(frames) / self.rate_hz, 3)
         if not check.ok:
-            log.warning("empty-room capture refused: %s", check.reason)
-            self.capture = CaptureResult("refused", time.time(), seconds, f"not an empty room: {check.reason}",
-                                         check.variation, check.motion)
-            if self.chart_background is not None:
-                self.chart_background.abort_capture()
-            self._capture_done.set()
+            self._refuse_capture(f"not an empty room: {check.reason}", seconds, check.variation, check.motion)
             return False
         w = d.settings.window_frames
         cs = np.concatenate([np.zeros((1,) + frames.shape[1:]), np.cumsum(frames, axis=0, dtype=np.float64)])
@@ -212,6 +213,17 @@ class RoomMonitor:
         self.capture = CaptureResult("done", time.time(), seconds, None, check.variation, check.motion)
         self._capture_done.set()
         return True
+
+    def _refuse_capture(self, reason: str, seconds: float | None = None, variation: float | None = None,
+                        motion: float | None = None) -> None:
+        """The old background stays and nothing is written; `capture` says why."""
+        log.warning("empty-room capture refused: %s", reason)
+        self._capture_frames, self._capture_fresh = None, []
+        seconds = round(self._capture_seen / self.rate_hz, 3) if seconds is None else seconds
+        self.capture = CaptureResult("refused", time.time(), seconds, reason, variation, motion)
+        if self.chart_background is not None:
+            self.chart_background.abort_capture()
+        self._capture_done.set()
 
     @property
     def capturing(self) -> bool:

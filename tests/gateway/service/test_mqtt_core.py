@@ -128,10 +128,11 @@ def test_outbox_says_none_while_presence_is_not_known():
     box = Outbox(TOPICS, position_rate_hz=2.0)
     box.connected = True
     box.set_zones([ZoneRef(1, "desk")])
-    box.on_event(_pos(10.0, x=None, present=None))
-    retained = {o.topic: o.payload for o in box.take() if o.retain}
+    # connected before the first position: the previous run's retained states are replaced at once
+    retained = {o.topic: o.payload for o in box.retained_snapshot()}
     assert retained == {"pcc/gw/occupancy": "None", "pcc/gw/zone/1/occupancy": "None"}
-    assert {o.topic: o.payload for o in box.retained_snapshot()} == retained
+    box.on_event(_pos(10.0, x=None, present=None))
+    assert [o for o in box.take() if o.retain] == []  # still not known: no new state
     box.on_event(_pos(10.5, x=None, present=False))
     assert {o.topic: o.payload for o in box.take() if o.retain} == {"pcc/gw/occupancy": "OFF",
                                                                     "pcc/gw/zone/1/occupancy": "OFF"}
