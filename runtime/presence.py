@@ -547,6 +547,61 @@ class PresenceDetector:
                 and self.moving_empty * self.settings.moving_window_s < 0.5)
 
 
+class FlipWatch:
+    """Presence losing a walker: short absences after which the chart goes on where it was.
+
+    A person who leaves is away for longer than `max_absence_s`, and comes back by the door; a
+    detector whose empty room is wrong drops a walker for a second and picks them up again where
+    the chart last had them. `flip(...)` is told each change of presence and `chart(...)` each
+    chart; `suspect` turns true once `count` such absences fell within `window_s`. The chart's
+    units are the model's own, so "where it was" is measured against the chart's own spread over
+    the recent presences (within `max_jump` spreads).
+    """
+
+    def __init__(self, *, max_absence_s: float = 2.0, window_s: float = 30.0, count: int = 3,
+                 max_jump: float = 0.5, spread_n: int = 400) -> None:
+        self.max_absence_s, self.window_s, self.count, self.max_jump = max_absence_s, window_s, count, max_jump
+        self._charts: list[tuple[float, float]] = []
+        self._spread_n = spread_n
+        self._last: tuple[float, float] | None = None
+        self._gone_t: float | None = None
+        self._gone_at: tuple[float, float] | None = None
+        self._returned = False
+        self.flips: list[float] = []  # times of the short absences the chart went on through
+
+    def flip(self, t: float, present: bool | None) -> None:
+        if present is False:
+            self._gone_t, self._gone_at, self._returned = t, self._last, False
+        elif present is True and self._gone_t is not None:
+            self._returned = t - self._gone_t <= self.max_absence_s
+            if not self._returned:
+                self._gone_t = None
+        else:
+            self._gone_t = None
+
+    def chart(self, t: float, uv) -> None:
+        u, v = float(uv[0]), float(uv[1])
+        if self._returned and self._gone_at is not None and len(self._charts) >= 20:
+            spread = float(np.hypot(*np.std(np.asarray(self._charts), axis=0)))
+            if np.hypot(u - self._gone_at[0], v - self._gone_at[1]) <= self.max_jump * max(spread, 1e-9):
+                self.flips.append(t)
+        self._returned, self._gone_t = False, None
+        self._last = (u, v)
+        self._charts.append(self._last)
+        if len(self._charts) > self._spread_n:
+            del self._charts[: len(self._charts) - self._spread_n]
+
+    @property
+    def suspect(self) -> bool:
+        if self.flips and self.flips[-1] - self.flips[0] > self.window_s:
+            self.flips = [t for t in self.flips if t >= self.flips[-1] - self.window_s]
+        return len(self.flips) >= self.count
+
+    def reset(self) -> None:
+        self.flips.clear()
+        self._gone_t, self._returned = None, False
+
+
 def detect(cir: np.ndarray, background: Background | None, settings: PresenceSettings | None = None, *,
            rate_hz: float = SUPERFRAME_RATE_HZ, usable_mask: np.ndarray | None = None,
            ignore: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:

@@ -235,3 +235,40 @@ def test_three_answers_and_an_empty_start_is_never_occupied(room2):
     walker = PresenceDetector(None, SETTINGS, shape=(14, 90))
     states = [walker.update(c).present for c in walk.cir[:400]]
     assert states[-1] is True and states.index(True) <= 5 * 40
+
+
+def test_short_absences_the_chart_walks_through_are_noticed():
+    """Presence dropping a walker for a second, three times in 30 s, while the chart goes on where it
+    was: suspect. Real exits (longer, or the chart elsewhere on return) are not."""
+    from pcc.runtime.presence import FlipWatch
+
+    rng = np.random.default_rng(0)
+    watch = FlipWatch()
+    t = 0.0
+
+    def walk(seconds: float, start: np.ndarray) -> np.ndarray:
+        nonlocal t
+        uv = start
+        for _ in range(int(seconds * 40)):
+            t += 0.025
+            uv = uv + rng.normal(0, 0.01, 2)
+            watch.chart(t, uv)
+        return uv
+
+    uv = walk(5.0, np.zeros(2) + rng.normal(0, 1, 2))
+    for _ in range(20):  # a spread for the chart: a walk around
+        uv = walk(0.5, rng.normal(0, 1, 2))
+    for gap_s, far in ((4.0, False), (1.0, True)):  # a long absence, a short one that comes back elsewhere
+        watch.flip(t, False)
+        t += gap_s
+        watch.flip(t, True)
+        uv = walk(1.0, uv + (5.0 if far else 0.0))
+    assert not watch.suspect and watch.flips == []
+    for _ in range(3):  # lost for 0.8 s, picked up where the chart was
+        watch.flip(t, False)
+        t += 0.8
+        watch.flip(t, True)
+        uv = walk(2.0, uv)
+    assert watch.suspect and len(watch.flips) == 3
+    watch.reset()
+    assert not watch.suspect

@@ -32,6 +32,7 @@ from pcc.gateway.service.pipeline.chart_background import ChartBackground, set_a
 from pcc.runtime.environment import ENVIRONMENT_WARNING_SCORE, InputStats
 from pcc.runtime.presence import (
     Background,
+    FlipWatch,
     PresenceDetector,
     PresenceSettings,
     PresenceState,
@@ -121,6 +122,7 @@ class RoomMonitor:
         self._capture_done = threading.Event()
         self.capture: CaptureResult | None = None
         self._relearns_seen = 0
+        self.flips = FlipWatch()
         self._input_stats: InputStats | None = None
         self._live_mean: np.ndarray | None = None
         self._live_n = 0
@@ -132,6 +134,12 @@ class RoomMonitor:
         self._track_room(mag)
         d = self.detector
         state = d.update_magnitudes(mag, epoch.usable_mask, epoch.link_mask)
+        if state.changed and not d.learning:
+            self.flips.flip(epoch.t, state.present)
+            if self.flips.suspect:
+                d.relearn(f"presence lost a walker {len(self.flips.flips)} times within {self.flips.window_s:g} s "
+                          f"while the chart went on where it was")
+                state = PresenceState(d.present, state.score, True)
         if d.relearns != self._relearns_seen:
             self._gave_up_background()
         if self._capture_frames is not None:  # read without the lock: set by one call, rarely
@@ -162,9 +170,14 @@ class RoomMonitor:
             self._live_n += 1
             self._live_mean += max(self._alpha, 1.0 / self._live_n) * (mag - self._live_mean)
 
+    def note_chart(self, t: float, chart) -> None:
+        """The chart of a superframe someone was in (for `FlipWatch`)."""
+        self.flips.chart(t, chart)
+
     def _gave_up_background(self) -> None:
         """The detector gave its empty room up: so does the chart, and neither file is loaded again."""
         self._relearns_seen = self.detector.relearns
+        self.flips.reset()
         log.warning("presence: %s; learning the empty room again", self.detector.problem)
         set_aside(self.background_path)
         if self.chart_background is not None:

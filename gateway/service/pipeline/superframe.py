@@ -95,6 +95,8 @@ class SuperframePipeline:
         if chart is not None and not np.isfinite(chart).all():
             self.stats.nonfinite_charts += 1
             return None
+        if chart is not None and self.presence_detection:
+            self.room.note_chart(epoch.t, chart)  # does presence keep losing someone the chart follows?
         self._room_background_to(model)  # from the next superframe on
         position = self._position(epoch, model, chart, presence)
         zones, zone_events = self.zones.update(position.t, position.xy)

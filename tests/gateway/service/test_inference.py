@@ -117,6 +117,9 @@ class _Room:
     def set_model_room(self, stats):
         pass
 
+    def note_chart(self, t, chart):
+        pass
+
 
 def test_an_epoch_nobody_is_in_gets_no_chart(tmp_path):
     """Presence runs first, in the worker's thread; an epoch nobody is in costs no network run and
