@@ -56,6 +56,9 @@ SD_FLOOR = 1e-4  # of a level-normalised tap: keeps a tap that never varied from
 PULSE_HALF_WIDTH_TAPS = round(1e9 / BANDWIDTH_HZ / TAP_PERIOD_NS)
 AREA_GRID_M = 0.05  # an ignored area is sampled this finely
 AREA_HEIGHT_M = 1.0  # ... at this height: the middle of a door leaf, of a standing person
+#: while the room is "empty", whether it moves beyond the noise is asked every this many superframes
+#: (the share of a 10 s window needs no more than 10 a second)
+MOVING_EMPTY_EVERY = 4
 
 
 @dataclass(frozen=True)
@@ -110,9 +113,14 @@ def median_of_links(per_link: np.ndarray) -> np.ndarray | float:
 
 
 def upper_quartile_of_links(per_link: np.ndarray) -> float:
-    """The 75th percentile over links: a walker moves a few links a lot, the receiver noise all of
-    them a little, so the upper quartile separates them where the median would not."""
-    return float(np.percentile(per_link, 75))
+    """The 75th percentile over links (linear interpolation, as np.percentile, at a tenth of its
+    cost for 14 values): a walker moves a few links a lot, the receiver noise all of them a
+    little, so the upper quartile separates them where the median would not."""
+    ordered = np.sort(np.asarray(per_link, np.float64))
+    pos = 0.75 * (len(ordered) - 1)
+    lo = int(pos)
+    hi = min(lo + 1, len(ordered) - 1)
+    return float(ordered[lo] + (pos - lo) * (ordered[hi] - ordered[lo]))
 
 
 def consecutive_noise_var(mag: np.ndarray, fresh: np.ndarray | None = None) -> np.ndarray:
@@ -319,8 +327,9 @@ class PresenceDetector:
         self.rate_hz = float(rate_hz)
         self._previous: np.ndarray | None = None
         self._previous_fresh: np.ndarray | None = None
-        self._noise_var = np.zeros((n_links, n_taps), np.float64)  # of one superframe
+        self._noise_var = np.zeros((n_links, n_taps), np.float32)  # of one superframe
         self._noise_n = 0
+        self._diff = np.zeros((n_links, n_taps), np.float32)  # scratch for the noise update
         self._frames = np.zeros((s.window_frames, n_links, n_taps), np.float32)
         self._sum = np.zeros((n_links, n_taps), np.float64)
         self._window_mean = np.zeros((n_links, n_taps), np.float32)  # reused each superframe
@@ -430,17 +439,23 @@ class PresenceDetector:
         """The variance of one superframe's receiver noise, per tap (time constant 10 s); until a
         background exists, also the spread of a window's mean in the empty room."""
         previous, previous_fresh = self._previous, self._previous_fresh
-        self._previous = mag.copy()
         self._previous_fresh = None if fresh is None else np.asarray(fresh, bool)
         if previous is None:
+            self._previous = np.array(mag, np.float32)
             return
         self._noise_n += 1
         w = 1.0 / min(self._noise_n, self.rate_hz * 10.0)
-        update = 0.5 * (mag - previous) ** 2 - self._noise_var
+        d = np.subtract(mag, previous, out=self._diff, casting="same_kind")
+        np.multiply(d, d, out=d)
+        d *= 0.5
+        d -= self._noise_var
         if fresh is not None:  # a held report repeats the last one: no noise to learn from
             both = np.asarray(fresh, bool) & (previous_fresh if previous_fresh is not None else True)
-            update *= both[:, None]
-        self._noise_var += w * update
+            if not both.all():
+                d *= both[:, None]
+        d *= w
+        self._noise_var += d
+        previous[...] = mag  # the buffer is ours: kept for the next superframe
         if self.learning:
             self.background.var[:] = np.maximum(self._noise_var / self.settings.window_frames, SD_FLOOR**2)
 
@@ -462,9 +477,9 @@ class PresenceDetector:
         s = self.settings
         if not self.noise_known:
             return
-        if self.present is False and lagged is not None:
+        if self.present is False and lagged is not None and self._n % MOVING_EMPTY_EVERY == 0:
             moving = self._noise_motion(m, lagged) > s.empty_motion_max
-            self.moving_empty += self._moving_alpha * (float(moving) - self.moving_empty)
+            self.moving_empty += MOVING_EMPTY_EVERY * self._moving_alpha * (float(moving) - self.moving_empty)
             if self.moving_empty * s.moving_window_s >= s.moving_empty_s:
                 self.relearn(f"the empty room kept moving ({self.moving_empty * s.moving_window_s:.1f} of the last "
                              f"{s.moving_window_s:g} s beyond the receiver noise): it misses someone")
