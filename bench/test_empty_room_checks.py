@@ -116,3 +116,40 @@ def test_how_much_a_still_real_channel_varies():
             continue
         check = check_empty_room(normalised_magnitudes(window.astype(np.complex64)), SETTINGS)
         print(f"| {name} | {len(window)} | {check.variation:.2f} |")
+
+
+def test_what_the_checks_cost(tmp_path):
+    """The detector per superframe now and before the checks (runtime/presence.py at 90a0903, from
+    git), side by side in one run over the same minute of P1 in session 4."""
+    import importlib.util
+    import subprocess
+    import sys
+    import time
+
+    from tests.support.procs import REPO
+
+    source = subprocess.run(["git", "show", "90a0903:runtime/presence.py"], cwd=REPO, capture_output=True, text=True)
+    if source.returncode != 0:
+        pytest.skip(f"git show 90a0903:runtime/presence.py: {source.stderr.strip()}")
+    (tmp_path / "presence_before.py").write_text(source.stdout)
+    spec = importlib.util.spec_from_file_location("presence_before", tmp_path / "presence_before.py")
+    before = importlib.util.module_from_spec(spec)
+    sys.modules["presence_before"] = before
+    spec.loader.exec_module(before)
+    from pcc.runtime import presence as now
+
+    walk = simulate_recording("office", "P1", minutes=1.0, seed=41, pdr=False, session=4, absent_fraction=0.35)
+    empty = simulate_recording("office", None, minutes=10 / 60, seed=141, pdr=False, session=4)
+    mags = now.normalised_magnitudes(walk.cir)
+    fresh = np.ones(mags.shape[:2], bool)
+    best = {}
+    for _ in range(3):
+        for name, module in (("before (90a0903)", before), ("now", now)):
+            det = module.PresenceDetector(module.Background.fit(empty.cir, 12), module.PresenceSettings(), shape=(14, 90))
+            t0 = time.perf_counter()
+            for i in range(len(mags)):
+                det.update_magnitudes(mags[i], None, fresh[i]) if module is now else det.update_magnitudes(mags[i], None)
+            us = (time.perf_counter() - t0) / len(mags) * 1e6
+            best[name] = min(best.get(name, np.inf), us)
+    print("\n" + ", ".join(f"{name}: {us:.0f} us per superframe" for name, us in best.items())
+          + f" (best of 3; ratio {best['now'] / best['before (90a0903)']:.2f})")
