@@ -14,8 +14,9 @@ from dataclasses import asdict, dataclass
 
 #: a link is up while its last fresh report is at most this many superframes old (a second)
 LINK_UP_AGE_FRAMES = 40
-#: the mesh is degraded below this share of the target superframe rate, or with a link down
-DEGRADED_RATE_SHARE = 0.9
+#: the mesh is degraded below this share of the target superframe rate (30 of 40: a loaded host dips to
+#: 35 for a second or two without losing anything), or with a link down
+DEGRADED_RATE_SHARE = 0.75
 
 
 @dataclass(frozen=True)

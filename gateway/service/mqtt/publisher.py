@@ -11,8 +11,8 @@ loop do the rest:
   positions throttled to `position_rate_hz`; room and zone occupancy kept as retained state,
   sent on change; zone events queued in a bounded buffer that survives a broker outage;
 * the connection task (aiomqtt on paho-mqtt) connects with `offline` as its retained last
-  will, publishes `online` (retained), the Home Assistant discovery message and the current
-  retained states, then sends whatever the outbox holds. It listens on Home Assistant's status
+  will, publishes the current retained states, the Home Assistant discovery message and then
+  `online` (retained), then sends whatever the outbox holds. It listens on Home Assistant's status
   topic and republishes discovery when Home Assistant comes `online`. When the broker goes
   away it retries after `reconnect_min_s`, doubling up to `reconnect_max_s`; on a clean stop
   it publishes `offline` itself before disconnecting.
@@ -445,10 +445,12 @@ class MqttPublisher:
         self.stats.discovery_published += 1
 
     async def _session(self, client) -> None:
-        await self._publish(client, Outgoing(self.topics.status, "online", QOS_STATE, True))
-        await self._publish_discovery(client)
+        # the states first, `online` last: Home Assistant shows an entity's last state the moment it
+        # is available again, which would be the previous run's until this run's arrived
         for item in self.outbox.retained_snapshot():
             await self._publish(client, item)
+        await self._publish_discovery(client)
+        await self._publish(client, Outgoing(self.topics.status, "online", QOS_STATE, True))
         listener = None
         if self.settings.discovery:
             await client.subscribe(f"{self.settings.discovery_prefix}/status", qos=1)

@@ -195,10 +195,16 @@ def test_home_assistant_sees_an_honest_device(world):
         assert 0 <= float(states[e["quality"]]["state"]) <= 100
         assert states[e["links_up"]]["state"] == "14" and float(states[e["superframe_rate"]]["state"]) >= 30
         assert float(states[e["inference_latency"]]["state"]) > 0
-        assert states[e["mesh"]]["state"] == "off" and states[e["empty_room_problem"]]["state"] == "off"
+        assert states[e["mesh"]]["state"] == "off", states[e["mesh"]]["attributes"]
+        assert states[e["empty_room_problem"]]["state"] == "off", states[e["empty_room_problem"]]["attributes"]
         assert states[e["empty_room"]]["state"] == "known"
         after_start = [c.state for c in ha.history(occupancy) if c.t_mono >= t_start]
         assert "off" not in after_start, after_start  # the walker is seen from the start, and never lost
+        print("what Home Assistant shows (entity, category, state, unit):")
+        for r in sorted(registry.values(), key=lambda r: (r["entity_category"] or "", r["entity_id"])):
+            st = states.get(r["entity_id"], {})
+            print(f"  {r['entity_id']} | {r['entity_category'] or 'main'} | {st.get('state')} | "
+                  f"{st.get('attributes', {}).get('unit_of_measurement', '')}")
         people = f"sensor.pcc_{gid}_people"
         world["shared"]["people"] = (states.get(people), truth)
         print(f"occupancy on {t_on:.1f} s after the restart; history since: {after_start}")
