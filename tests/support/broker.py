@@ -34,15 +34,17 @@ def free_port() -> int:
 class Mosquitto:
     """`persistent`: sessions and retained messages survive a restart (saved at a clean stop)."""
 
-    def __init__(self, folder: Path, *, persistent: bool = False) -> None:
+    def __init__(self, folder: Path, *, persistent: bool = False, extra_conf: str = "") -> None:
+        """`extra_conf`: more lines (`allow_anonymous false`, `password_file`, `acl_file` ...)."""
         binary = mosquitto_binary()
         assert binary is not None, f"missing: mosquitto ({MOSQUITTO_HOW})"
         self.binary = binary
         self.port = free_port()
         self.folder = folder
         self.conf = folder / "mosquitto.conf"
+        anonymous = "" if "allow_anonymous" in extra_conf else "allow_anonymous true\n"
         self.conf.write_text(
-            f"listener {self.port} 127.0.0.1\nallow_anonymous true\n"
+            f"listener {self.port} 127.0.0.1\n{anonymous}{extra_conf}"
             + (f"persistence true\npersistence_location {folder}/\n" if persistent else "persistence false\n") +
             f"user {getpass.getuser()}\nlog_dest file {folder / 'mosquitto.log'}\nlog_type error\nlog_type warning\n"
         )
@@ -92,7 +94,8 @@ class Recorder:
     queues the QoS 1 messages published while the recorder was cut off; paho reconnects by itself.
     """
 
-    def __init__(self, port: int, topic: str = "#", *, session: str | None = None) -> None:
+    def __init__(self, port: int, topic: str = "#", *, session: str | None = None,
+                 username: str | None = None, password: str | None = None) -> None:
         self.messages: list[Seen] = []
         self._lock = threading.Lock()
         self._subscribed = threading.Event()
@@ -102,6 +105,8 @@ class Recorder:
         self.client.on_message = self._on_message
         self.client.on_connect = lambda c, u, f, rc, p: c.subscribe(topic, qos=1)
         self.client.on_subscribe = lambda *a: self._subscribed.set()
+        if username is not None:
+            self.client.username_pw_set(username, password)
         self.client.connect("127.0.0.1", port, keepalive=30)
         self.client.loop_start()
         assert self._subscribed.wait(10), "the recorder could not subscribe"
