@@ -42,6 +42,8 @@ class BackgroundRequest(BaseModel):
                         503: {"model": ErrorOut}})
 async def capture_background(body: BackgroundRequest, gateway: GatewayDep, response: Response) -> OccupancyHealth:
     """Measure the empty room over the next `seconds` (nobody may be in it meanwhile)."""
+    if not gateway.settings.presence_detection:
+        raise Conflict("presence detection is off (presence_detection = false): no empty room to measure")
     done = gateway.room.capture_background(body.seconds)
     if not body.wait:
         return OccupancyHealth(**gateway.room.occupancy())

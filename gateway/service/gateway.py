@@ -24,6 +24,7 @@ import time
 
 from pcc.gateway.contract import Epoch, EpochSource, MeshEvent, MeshSpec, SourceFactory
 from pcc.gateway.service.bus import Bus
+from pcc.gateway.service.errors import Conflict
 from pcc.gateway.service.events import HealthEvent, MeshStateEvent, PositionEvent
 from pcc.gateway.service.health import (
     ActiveTransform,
@@ -206,6 +207,8 @@ class Gateway:
     async def _capture_command(self, payload: str) -> None:
         """`capture_empty_room`: as `POST /occupancy/background` (payload `PRESS`, or the seconds);
         how it ended shows in the diagnostics (`capture`, and the reason when refused)."""
+        if not self.settings.presence_detection:
+            raise Conflict("presence detection is off: no empty room to measure")
         try:
             seconds = min(max(float(payload), 1.0), 120.0)
         except ValueError:
