@@ -19,6 +19,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
+import math
 import threading
 import time
 
@@ -210,9 +211,10 @@ class Gateway:
         if not self.settings.presence_detection:
             raise Conflict("presence detection is off: no empty room to measure")
         try:
-            seconds = min(max(float(payload), 1.0), 120.0)
+            seconds = float(payload)
         except ValueError:
             seconds = CAPTURE_COMMAND_S
+        seconds = min(max(seconds, 1.0), 120.0) if math.isfinite(seconds) else CAPTURE_COMMAND_S
         self.room.capture_background(seconds)
 
     async def _restart_command(self, payload: str) -> None:
