@@ -216,6 +216,19 @@ def test_home_assistant_sees_an_honest_device(world):
         assert _sha(data / "empty_room.npz") == kept
         assert ha.state(occupancy)["state"] == "on"
 
+        # "Restart acquisition": a new acquisition (its clock from zero), the superframes go on
+        running_s = httpx.get(base + "/health").json()["superframe"]["running_s"]
+        ha.press(e["restart_acquisition"])
+        deadline = time.monotonic() + 20
+        while True:
+            h = httpx.get(base + "/health").json()
+            if h["mqtt"]["commands"].get("restart_acquisition") == 1 and h["superframe"] is not None \
+                    and h["superframe"]["running_s"] < running_s and h["superframe"]["rate_hz"] > 30:
+                break
+            assert time.monotonic() < deadline, h["superframe"]
+            time.sleep(0.2)
+        ha.wait_state(e["links_up"], lambda s: s["state"] == "14", 15)
+
         # a clean stop: `offline`, unavailable
         gw.proc.send_signal(signal.SIGTERM)
         t_stop = time.monotonic()
