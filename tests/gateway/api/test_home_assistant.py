@@ -76,6 +76,16 @@ def _gateway(world, urls):
                          extra=["--config", str(world["config"]), "--mqtt-url", world["broker"].url])
 
 
+def _unavailable_after(ha, gw, sig: int, entity: str, within_s: float) -> None:
+    """Signal the gateway; Home Assistant shows `entity` unavailable within `within_s`."""
+    gw.proc.send_signal(sig)
+    t_signal = time.monotonic()
+    ha.wait_state(entity, lambda s: s["state"] == "unavailable", 10)
+    assert time.monotonic() - t_signal <= within_s
+    gw.proc.wait(15)
+    gw.stop()
+
+
 def _sha(path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
@@ -135,13 +145,8 @@ def test_home_assistant_sees_an_honest_device(world):
         world["shared"].update(gid=gid, device_id=device["id"])
 
         # killed: the broker's last will, and every entity unavailable
-        gw.proc.send_signal(signal.SIGKILL)
-        gw.proc.wait(10)
-        t_kill = time.monotonic()
-        ha.wait_state(occupancy, lambda s: s["state"] == "unavailable", 10)
-        assert time.monotonic() - t_kill <= UNAVAILABLE_WITHIN_S
+        _unavailable_after(ha, gw, signal.SIGKILL, occupancy, UNAVAILABLE_WITHIN_S)
         assert ha.state(e["links_up"])["state"] == "unavailable"
-        gw.stop()
         gw = None
     finally:
         if gw is not None:
@@ -229,13 +234,8 @@ def test_home_assistant_sees_an_honest_device(world):
             time.sleep(0.2)
         ha.wait_state(e["links_up"], lambda s: s["state"] == "14", 15)
 
-        # a clean stop: `offline`, unavailable
-        gw.proc.send_signal(signal.SIGTERM)
-        t_stop = time.monotonic()
-        ha.wait_state(occupancy, lambda s: s["state"] == "unavailable", 10)
-        assert time.monotonic() - t_stop <= UNAVAILABLE_WITHIN_S + 3.0  # the gateway's own shutdown first
-        gw.proc.wait(15)
-        gw.stop()
+        # a clean stop: `offline`, unavailable (the gateway's own shutdown comes first)
+        _unavailable_after(ha, gw, signal.SIGTERM, occupancy, UNAVAILABLE_WITHIN_S + 3.0)
         gw = None
     finally:
         if gw is not None:
