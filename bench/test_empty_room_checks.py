@@ -30,6 +30,7 @@ from pcc.runtime.presence import (
     normalised_magnitudes,
 )
 from pcc.simulator import simulate_recording
+from tests.support.require import require
 
 pytestmark = pytest.mark.slow
 
@@ -129,8 +130,7 @@ def test_what_the_checks_cost(tmp_path):
     from tests.support.procs import REPO
 
     source = subprocess.run(["git", "show", "90a0903:runtime/presence.py"], cwd=REPO, capture_output=True, text=True)
-    if source.returncode != 0:
-        pytest.skip(f"git show 90a0903:runtime/presence.py: {source.stderr.strip()}")
+    require("git-history", source.returncode == 0, f"a git checkout holding 90a0903 ({source.stderr.strip()})")
     (tmp_path / "presence_before.py").write_text(source.stdout)
     spec = importlib.util.spec_from_file_location("presence_before", tmp_path / "presence_before.py")
     before = importlib.util.module_from_spec(spec)

@@ -91,7 +91,10 @@ def test_replay_prints_json_last_line(tmp_path):
     out = json.loads(r.stdout.strip().splitlines()[-1])
     assert out["frames"] == len(rec.t) and out["skipped"] == 0 and out["fps"] > 40
     assert 0 < out["latency_ms_p50"] <= out["latency_ms_p99"]
-    assert "mae_m" in out and out["n"] == len(rec.t)
+    # no empty room known: `present` null (no coordinates) until the room is seen moving, a few
+    # seconds in (docs/presence.md "Three answers"); a position for every superframe after that
+    assert "mae_m" in out and 1 <= out["presence_unknown_s"] <= 5, out
+    assert len(rec.t) - 40 * (out["presence_unknown_s"] + 1) <= out["n"] < len(rec.t), out
     r = pcc("replay", str(tmp_path / "r.h5"), "--model", str(model), "--speed", "fast")
     assert r.returncode == 2 and "--speed" in r.stderr
 

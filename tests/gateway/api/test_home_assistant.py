@@ -254,8 +254,8 @@ def test_home_assistant_shows_the_people_count(world):
     """The people count's sensor comes with issue 30 (branch `people`); this branch's gateway has none yet."""
     shared = world["shared"]
     if "people" not in shared:
-        pytest.skip("the Home Assistant run above did not get that far")
+        pytest.fail("the Home Assistant run above did not reach the walker, where the people count is read")
     state, truth = shared["people"]
-    if state is None:
-        pytest.skip("no people sensor in this gateway's discovery yet (issue 30, the people count, is on another branch)")
+    if state is None:  # not a skip: nothing is missing from the machine, the feature is not in this gateway yet
+        pytest.xfail("no people sensor in this gateway's discovery yet (issue 30, the people count, is on another branch)")
     assert state["state"] == "1", state  # one walker, as the emulator's truth says
