@@ -101,7 +101,7 @@ def live_accuracy(model: Path, work: Path, *, person: str = "P1", seed: int = 11
     gw = None
     try:
         gw, base = start_gateway(urls, model, work, extra=["--smoothing"] if smoothing else None)
-        wait_for_position(base, 60)
+        wait_for_position(base, 60, present=True)  # charts flow once presence knows someone is there
         return calibrate_and_score(base, truth_path, calibrate_s=calibrate_s, stream_s=stream_s)
     finally:
         if gw is not None:

@@ -77,7 +77,8 @@ def e2e(tmp_path_factory):
     gw = None
     try:
         gw, base = start_gateway(urls, model, work)
-        wait_for_position(base, 60, poll_s=0.1)
+        # someone there, so charts flow (with no empty room known, presence says so once the room moves)
+        wait_for_position(base, 60, poll_s=0.1, present=True)
         work.joinpath("t_ready").write_text(repr(time.time()))
         yield base, work, model if model != work / "fixture_model" else None
     finally:
