@@ -53,7 +53,7 @@ def test_without_an_empty_room_the_detector_learns_the_first_static_spell(walk_w
     assert r.returncode == 0, r.stderr
     summary = json.loads(r.stdout.strip().splitlines()[-1])
     # the first seconds are not known (`present` null, never occupied) until the room is learnt
-    assert 4 <= summary["presence_unknown_s"] <= 12, summary
+    assert 4 <= summary["presence_unknown_s"] <= 12 and summary["presence_relearns"] == 0, summary
     assert summary["presence_seconds_right"] >= 0.97, summary
     assert summary["presence_changes"]["max_delay_s"] <= 1.0, summary
     assert summary["presence_changes"]["detected"] == summary["presence_changes"]["true"], summary
