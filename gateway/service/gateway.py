@@ -184,6 +184,9 @@ class Gateway:
 
     async def stop(self) -> None:
         self.running = False
+        if self.mqtt is not None:  # first: Home Assistant shows the device gone while the rest stops
+            await self.mqtt.stop()  # `offline`, then a clean disconnect
+            self.mqtt = None
         if self.source is not None:
             with contextlib.suppress(Exception):
                 await self.source.stop()
@@ -194,9 +197,6 @@ class Gateway:
             with contextlib.suppress(asyncio.CancelledError, Exception):
                 await task
         self._tasks = []
-        if self.mqtt is not None:
-            await self.mqtt.stop()  # `offline`, then a clean disconnect
-            self.mqtt = None
         if self.store is not None:
             for part in (self.position_log, self.mesh_events, self.zones):
                 if part is not None:
