@@ -19,11 +19,13 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
+import math
 import threading
 import time
 
 from pcc.gateway.contract import Epoch, EpochSource, MeshEvent, MeshSpec, SourceFactory
 from pcc.gateway.service.bus import Bus
+from pcc.gateway.service.errors import Conflict
 from pcc.gateway.service.events import HealthEvent, MeshStateEvent, PositionEvent
 from pcc.gateway.service.health import (
     ActiveTransform,
@@ -36,6 +38,7 @@ from pcc.gateway.service.health import (
     PositionsHealth,
     ZonesHealth,
 )
+from pcc.gateway.service.identity import stable_gateway_id
 from pcc.gateway.service.mqtt.publisher import MqttPublisher
 from pcc.gateway.service.mqtt.settings import MqttSettings
 from pcc.gateway.service.pipeline.calibrator import Calibrator
@@ -61,6 +64,8 @@ __all__ = ["Gateway", "SHIPPED_MODEL_DIR", "find_default_model"]
 
 log = logging.getLogger("pcc.gateway")
 
+CAPTURE_COMMAND_S = 5.0  # how long the capture button measures the empty room
+
 
 class Gateway:
     """The running service. Build it, `await start()`, feed it as an `EpochSink`, `await stop()`.
@@ -73,14 +78,16 @@ class Gateway:
         fed by hand (tests) through `on_epoch`.
     store : an open database; by default one is opened (and migrated) from the settings.
     mqtt : the MQTT publisher's settings (docs/mqtt.md); None or without a URL: no MQTT.
+    dashboard_url : where the dashboard is served (Home Assistant's link to it), when known.
     """
 
     def __init__(self, settings: ServeSettings, mesh: MeshSpec, *, source_factory: SourceFactory | None = None,
-                 store: Store | None = None, mqtt: MqttSettings | None = None) -> None:
+                 store: Store | None = None, mqtt: MqttSettings | None = None, dashboard_url: str | None = None) -> None:
         self.settings = settings
         self.mesh = mesh
         self.room_plan = RoomPlan.resolve(settings, mesh)
         self.mqtt_settings = mqtt
+        self.dashboard_url = dashboard_url
         self._source_factory = source_factory
         self.store = store
         self._own_store = store is None
@@ -134,6 +141,9 @@ class Gateway:
         self._loop = asyncio.get_running_loop()
         self._loop_thread = threading.get_ident()
         s = self.settings
+        if self.mqtt_settings is not None and self.mqtt_settings.enabled:  # before the database: see identity.py
+            gateway_id = stable_gateway_id(s.data_dir, self.mqtt_settings.gateway_id)
+            self.mqtt_settings = self.mqtt_settings.resolved(gateway_id, self.dashboard_url)
         if self.store is None:
             url = s.database_url()
             if url.startswith("sqlite:///") and not s.db_url:
@@ -161,7 +171,9 @@ class Gateway:
                        asyncio.create_task(self.mesh_events.run(), name="pcc-mesh-events"),
                        asyncio.create_task(self.zones.run(s.position_log_flush_s), name="pcc-zone-events")]
         if self.mqtt_settings is not None and self.mqtt_settings.enabled:
-            self.mqtt = MqttPublisher(self.mqtt_settings, self.bus, frame_rate_hz=self.mesh.frame_rate_hz)
+            self.mqtt = MqttPublisher(self.mqtt_settings, self.bus, frame_rate_hz=self.mesh.frame_rate_hz,
+                                      commands={"capture_empty_room": self._capture_command,
+                                                "restart_acquisition": self._restart_command})
             self.zones.listeners.append(self.mqtt.set_zones)
             self.mqtt.set_zones(self.zones.zones(), self.zones.occupancy())
             await self.mqtt.start()
@@ -175,6 +187,9 @@ class Gateway:
 
     async def stop(self) -> None:
         self.running = False
+        if self.mqtt is not None:  # first: Home Assistant shows the device gone while the rest stops
+            await self.mqtt.stop()  # `offline`, then a clean disconnect
+            self.mqtt = None
         if self.source is not None:
             with contextlib.suppress(Exception):
                 await self.source.stop()
@@ -185,15 +200,39 @@ class Gateway:
             with contextlib.suppress(asyncio.CancelledError, Exception):
                 await task
         self._tasks = []
-        if self.mqtt is not None:
-            await self.mqtt.stop()  # `offline`, then a clean disconnect
-            self.mqtt = None
         if self.store is not None:
             for part in (self.position_log, self.mesh_events, self.zones):
                 if part is not None:
                     await part.flush()
             if self._own_store:
                 self.store.close()
+
+    # ----- commands (MQTT, from Home Assistant's buttons) ----------------------------------
+    async def _capture_command(self, payload: str) -> None:
+        """`capture_empty_room`: as `POST /occupancy/background` (payload `PRESS`, or the seconds);
+        how it ended shows in the diagnostics (`capture`, and the reason when refused)."""
+        if not self.settings.presence_detection:
+            raise Conflict("presence detection is off: no empty room to measure")
+        try:
+            seconds = float(payload)
+        except ValueError:
+            seconds = CAPTURE_COMMAND_S
+        seconds = min(max(seconds, 1.0), 120.0) if math.isfinite(seconds) else CAPTURE_COMMAND_S
+        self.room.capture_background(seconds)
+
+    async def _restart_command(self, payload: str) -> None:
+        await self.restart_acquisition()
+
+    async def restart_acquisition(self) -> None:
+        """Stop the epoch source and start a new one from the same factory (the nodes' sessions
+        anew), through `EpochSource` alone."""
+        if self._source_factory is None or self.source is None:
+            return
+        log.warning("restarting the acquisition")
+        with contextlib.suppress(Exception):
+            await self.source.stop()
+        self.source = self._source_factory(self)
+        await self.source.start()
 
     # ----- models --------------------------------------------------------------------------
     @property
