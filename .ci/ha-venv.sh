@@ -3,8 +3,8 @@
 # own on Python 3.13 (Home Assistant 2025.x needs it; the gateway runs on 3.11), with every package
 # pinned in .ci/ha-requirements.txt. Built once per requirements hash in the user's cache
 # (~/.cache/pcc-gateway/ha-<hash>, or PCC_HA_VENV_DIR), and `.venv-ha` in the checkout links to it:
-# a fresh clone (CI) finds it there and pays a hash check; the first build downloads ~110 wheels,
-# ~800 MB installed, several minutes.
+# another clone on the same machine finds it there and pays a hash check; a new machine (CI) builds it
+# once: ~110 wheels, ~800 MB installed, 264 s with pip's cache warm and 451 s cold here.
 #
 # Exit status: 0 when .venv-ha is ready; 1, with one line on stderr saying what is missing (no
 # Python 3.13, pip failing), when not. `make test` goes on either way outside CI (the test then
