@@ -22,7 +22,7 @@ from pcc.errors import UserError
 
 FORMAT_VERSION = 1
 #: the contract's optional per-frame datasets, typed fields of `Recording`
-OPTIONAL_DATASETS = ("position", "velocity", "present")
+OPTIONAL_DATASETS = ("position", "velocity", "present", "people")
 
 
 @dataclass(frozen=True)
@@ -71,6 +71,7 @@ class Recording:
     velocity: np.ndarray | None = None  # (N, 2) float32, m/s
     extras: dict[str, np.ndarray] = field(default_factory=dict)
     present: np.ndarray | None = None  # (N,) bool: someone is in the room (None: always)
+    people: np.ndarray | None = None  # (N,) uint8: how many people are in the room (None: not known)
 
     def __len__(self) -> int:
         return len(self.t)
@@ -137,6 +138,7 @@ class RecordingWriter:
         with_position: bool = False,
         with_velocity: bool = False,
         with_present: bool = False,
+        with_people: bool = False,
         extra_datasets: Mapping[str, tuple[tuple[int, ...], np.dtype | str]] | None = None,
         chunk_frames: int = 400,
     ) -> None:
@@ -159,6 +161,8 @@ class RecordingWriter:
             specs["velocity"] = ((2,), np.dtype(np.float32))
         if with_present:
             specs["present"] = ((), np.dtype(np.bool_))
+        if with_people:
+            specs["people"] = ((), np.dtype(np.uint8))
         for name, (shape, dtype) in (extra_datasets or {}).items():
             specs[name] = (tuple(shape), np.dtype(dtype))
         self._specs = specs
@@ -231,6 +235,7 @@ def write_recording(path: str | Path, recording: Recording, *, chunk_frames: int
         with_position=recording.position is not None,
         with_velocity=recording.velocity is not None,
         with_present=recording.present is not None,
+        with_people=recording.people is not None,
         extra_datasets=extras,
         chunk_frames=chunk_frames,
     ) as writer:

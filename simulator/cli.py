@@ -63,9 +63,12 @@ def scene_person(person: str, *, imu: bool = False):
 @click.option("--others", type=int, default=0, show_default=True, help="more walkers, never in `position`")
 @click.option("--absent-fraction", "absent_fraction", type=float, default=0.0, show_default=True,
               help="fraction of the time the person is out of the room (leaves and comes back)")
+@click.option("--others-absent-fraction", "others_absent_fraction", type=float, default=0.0, show_default=True,
+              help="the same for each of the other walkers (each on its own schedule); `people` counts who is in")
 @click.option("--quiet", is_flag=True, help="no progress bar")
 def simulate(out: Path, person: str, minutes: float, seed: int, scenario: str, no_pdr: bool, imu: bool,
-             plot: Path | None, session: int, others: int, absent_fraction: float, quiet: bool) -> None:
+             plot: Path | None, session: int, others: int, absent_fraction: float, others_absent_fraction: float,
+             quiet: bool) -> None:
     """Simulate a person walking through the passive UWB mesh; write the recording to OUT."""
     from pcc.simulator.config import load_scenario
     from pcc.simulator.mesh import MeshSimulator
@@ -84,7 +87,8 @@ def simulate(out: Path, person: str, minutes: float, seed: int, scenario: str, n
             import pcc.simulator.foot_imu  # noqa: F401
         except ImportError as exc:
             raise UserError(f"--imu needs the foot-IMU simulator (pcc.simulator.foot_imu), which is not available: {exc}") from exc
-    sim = MeshSimulator(scen, pers, seed=seed, session=session, others=others, absent_fraction=absent_fraction)
+    sim = MeshSimulator(scen, pers, seed=seed, session=session, others=others, absent_fraction=absent_fraction,
+                        others_absent_fraction=others_absent_fraction)
     t_start = time.perf_counter()
     bar = None
     if not quiet:

@@ -17,6 +17,7 @@ See simulator/README.md for every value and its source.
 from __future__ import annotations
 
 import zlib
+from collections.abc import Sequence
 from dataclasses import dataclass, fields
 
 import numpy as np
@@ -69,6 +70,7 @@ class LinkReports:
     lost: the report never arrives. Simulator ground truth, no chip reports these:
     los_tap: window position (taps, fractional) of the line-of-sight path;
     present (n,): the labelled person is in the room; others_position (n, K, 2): the other walkers;
+    others_present (n, K): each other walker is in the room (`people` counts everyone);
     los_block_db: how deeply the bodies shadow each link's line of sight;
     clean, empty: the window before common phase and noise, with and without the people
     (only when asked for: `reports(walk, with_clean=True)`).
@@ -84,6 +86,7 @@ class LinkReports:
     los_tap: np.ndarray
     present: np.ndarray | None = None
     others_position: np.ndarray | None = None
+    others_present: np.ndarray | None = None
     los_block_db: np.ndarray | None = None
     clean: np.ndarray | None = None
     empty: np.ndarray | None = None
@@ -91,14 +94,23 @@ class LinkReports:
     def __len__(self) -> int:
         return len(self.cir)
 
+    @property
+    def people(self) -> np.ndarray:
+        """(n,) uint8: how many people are in the room at each frame, the labelled one included."""
+        n = np.zeros(len(self.cir), np.int64) if self.present is None else self.present.astype(np.int64)
+        if self.others_present is not None and self.others_present.size:
+            n = n + self.others_present.sum(axis=1)
+        return n.astype(np.uint8)
+
 
 @dataclass
 class _Mover:
-    """A body in the room: who, and the segment index sized for their radius."""
+    """A body in the room: who, the segment index sized for their radius, when they are there."""
 
     person: Person
     segments: Segments
     walker: Walker | None = None
+    presence: Presence | None = None  # None: always in the room
 
 
 class MeshSimulator:
@@ -107,7 +119,9 @@ class MeshSimulator:
     `reports` and `pdr_velocity` carry state (gain drift, lost-report chains, the other walkers,
     PDR drift, random streams): call them on consecutive walks in order and the result is one
     continuous recording. `person=None` is the empty room (the walk is then only the clock);
-    `others` adds unlabelled walkers; `absent_fraction` lets the person leave and come back.
+    `others` adds unlabelled walkers; `absent_fraction` lets the person leave and come back,
+    `others_absent_fraction` the other walkers too (each on its own schedule); `other_people`
+    says who they are (default: the cast in turn after P0, so P1, P2, P0, ...).
     """
 
     #: frames per inner block: keeps the per-path temporaries in cache
@@ -124,6 +138,8 @@ class MeshSimulator:
         session: int = 0,
         others: int = 0,
         absent_fraction: float = 0.0,
+        others_absent_fraction: float = 0.0,
+        other_people: Sequence[Person | str] | None = None,
     ) -> None:
         if int(others) < 0:
             raise UserError(f"--others must be >= 0, got {others}")
@@ -158,7 +174,13 @@ class MeshSimulator:
         self._loss_state = np.zeros(len(self.links), dtype=bool)
         self._frames_done = 0
         cast = available_people()
-        self._others = [self._mover(load_person(cast[(k + 1) % len(cast)])) for k in range(int(others))]
+        who = list(other_people) if other_people is not None else [cast[(k + 1) % len(cast)] for k in range(int(others))]
+        if len(who) != int(others):
+            raise UserError(f"other_people names {len(who)} people for --others {others}")
+        self._others = [self._mover(load_person(p), Presence(others_absent_fraction, seed=self.seed, stream=k + 1,
+                                                             option="--others-absent-fraction"))
+                        for k, p in enumerate(who)]
+        self.others_absent_fraction = float(others_absent_fraction)
 
     # ----------------------------------------------------------------- construction
     @property
@@ -169,8 +191,9 @@ class MeshSimulator:
     def n_others(self) -> int:
         return len(self._others)
 
-    def _mover(self, person: Person) -> _Mover:
-        return _Mover(person, Segments(self._seg_start, self._seg_end, self.wavelength_m, person.body.radius_m))
+    def _mover(self, person: Person, presence: Presence | None = None) -> _Mover:
+        return _Mover(person, Segments(self._seg_start, self._seg_end, self.wavelength_m, person.body.radius_m),
+                      presence=presence)
 
     def _offset_range(self) -> tuple[float, float]:
         """Window positions the line-of-sight path can take: o = fpt + lead - e + frac."""
@@ -444,6 +467,7 @@ class MeshSimulator:
         empty = self._static[np.arange(L)[None, :], g]  # (n, L, WIDE)
         present = self.present(walk) if walk is not None else np.zeros(n, dtype=bool)
         others_xy = np.zeros((n, len(self._others), 2))
+        others_present = np.ones((n, len(self._others)), dtype=bool)
         other_walks = []
         for k, mover in enumerate(self._others):
             if mover.walker is None:
@@ -451,6 +475,8 @@ class MeshSimulator:
             ow = mover.walker.next(n)
             other_walks.append(ow)
             others_xy[:, k] = ow.position
+            if mover.presence is not None:
+                others_present[:, k] = mover.presence.present(t_s)
         block_db = np.zeros((n, L))
         clean = empty
         door = self._door_moves(t_s)
@@ -464,8 +490,8 @@ class MeshSimulator:
                 bd = block_db[b0:b1]
                 if walk is not None and self.person is not None:
                     self._body_paths(walk[b0:b1], np.flatnonzero(present[b0:b1]), ob, None, bd, parts)
-                for mover, ow in zip(self._others, other_walks, strict=True):
-                    self._body_paths(ow[b0:b1], np.arange(nb), ob, mover, bd, parts)
+                for k, (mover, ow) in enumerate(zip(self._others, other_walks, strict=True)):
+                    self._body_paths(ow[b0:b1], np.flatnonzero(others_present[b0:b1, k]), ob, mover, bd, parts)
                 if door:
                     self._door_paths(t_s[b0:b1], ob, parts)
                 if parts:
@@ -535,6 +561,7 @@ class MeshSimulator:
             los_tap=(o - shift).astype(np.float32),
             present=present,
             others_position=others_xy,
+            others_present=others_present,
             los_block_db=block_db.astype(np.float32),
             clean=cut(clean) if with_clean else None,
             empty=cut(empty) if with_clean else None,

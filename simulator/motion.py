@@ -247,15 +247,18 @@ class Walker:
 class Presence:
     """When the walker is in the room: absences alternate with stays, exponential durations, the
     absences `absent_fraction` of the time on average (mean absence `mean_absent_s`). A function of
-    time only, drawn in fixed blocks, so it does not depend on how a recording is cut."""
+    time only, drawn in fixed blocks, so it does not depend on how a recording is cut. `stream` > 0
+    gives another walker's comings and goings for the same seed (the other people in the room);
+    `option` names the setting in the error for a bad fraction."""
 
-    def __init__(self, absent_fraction: float = 0.0, *, seed: int = 0, mean_absent_s: float = 30.0) -> None:
+    def __init__(self, absent_fraction: float = 0.0, *, seed: int = 0, mean_absent_s: float = 30.0, stream: int = 0,
+                 option: str = "--absent-fraction") -> None:
         if not (0.0 <= absent_fraction < 1.0) or not np.isfinite(absent_fraction):
-            raise UserError(f"--absent-fraction must be in [0, 1), got {absent_fraction}")
+            raise UserError(f"{option} must be in [0, 1), got {absent_fraction}")
         self.absent_fraction = float(absent_fraction)
         self.mean_absent_s = float(mean_absent_s)
         self.mean_present_s = mean_absent_s * (1.0 - absent_fraction) / max(absent_fraction, 1e-12)
-        self._rng = np.random.default_rng([seed, 0xAB5])
+        self._rng = np.random.default_rng([seed, 0xAB5] if stream == 0 else [seed, 0xAB5, int(stream)])
         self.first_absent = bool(self._rng.uniform() < absent_fraction)
         self._edges = np.zeros(0)  # times at which the state flips
 

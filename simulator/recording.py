@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import os
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -33,8 +33,10 @@ def start_time_s(seed: int) -> float:
 class Chunk:
     walk: Walk
     t: np.ndarray
-    present: np.ndarray  # (n,) bool: the labelled person is in the room
-    position: np.ndarray  # (n, 2) float32: the walk's position, NaN while nobody is there
+    present: np.ndarray  # (n,) bool: someone is in the room (the labelled person or another)
+    people: np.ndarray  # (n,) uint8: how many people are in the room
+    position: np.ndarray  # (n, 2) float32: the labelled walk's position, NaN while they are away
+    others_position: np.ndarray  # (n, K, 2) float32: the other walkers' positions, NaN while away
     cir: np.ndarray  # lost reports hold the link's previous window, as the gateway's buffer would
     lost: np.ndarray
     fp_index: np.ndarray
@@ -74,11 +76,16 @@ def iter_simulation(
         last = cir[-1].copy()
         position = walk.position.astype(np.float32)
         position[~rep.present] = np.nan
+        others = rep.others_position.astype(np.float32)
+        others[~rep.others_present] = np.nan
+        people = rep.people
         yield Chunk(
             walk=walk,
             t=t0 + walk.t_s,
-            present=rep.present,
+            present=people > 0,
+            people=people,
             position=position,
+            others_position=others,
             cir=cir,
             lost=rep.lost,
             fp_index=rep.fp_index,
@@ -107,6 +114,7 @@ def recording_meta(sim: MeshSimulator, minutes: float) -> RecordingMeta:
             "environment": sim.environment.to_json(),
             "others": sim.n_others,
             "absent_fraction": sim.presence.absent_fraction,
+            "others_absent_fraction": sim.others_absent_fraction,
         },
     )
 
@@ -121,10 +129,13 @@ def simulate_recording(
     session: int = 0,
     others: int = 0,
     absent_fraction: float = 0.0,
+    others_absent_fraction: float = 0.0,
+    other_people: Sequence[Person | str] | None = None,
 ) -> Recording:
     """A whole simulated recording in memory (`pcc.dataset.Recording`); person None: nobody."""
     sim = MeshSimulator(load_scenario(scenario), None if person in (None, "none") else load_person(person), seed=seed,
-                        session=session, others=others, absent_fraction=absent_fraction)
+                        session=session, others=others, absent_fraction=absent_fraction,
+                        others_absent_fraction=others_absent_fraction, other_people=other_people)
     pdr = pdr and sim.person is not None
     n = n_frames_for(minutes)
     chunks = list(iter_simulation(sim, n, pdr=pdr))
@@ -136,7 +147,9 @@ def simulate_recording(
         position=cat("position"),
         velocity=cat("velocity") if pdr else None,
         present=cat("present"),
-        extras={"link_lost": cat("lost"), "fp_index": cat("fp_index"), "rxpacc": cat("rxpacc"), "std_noise": cat("std_noise")},
+        people=cat("people"),
+        extras={"link_lost": cat("lost"), "fp_index": cat("fp_index"), "rxpacc": cat("rxpacc"), "std_noise": cat("std_noise"),
+                **({"others_position": cat("others_position")} if sim.n_others else {})},
     )
 
 
@@ -167,14 +180,18 @@ def write_simulation(
     pdr = pdr and sim.person is not None
     L = len(sim.links)
     extras = {name: ((L,), dtype) for name, dtype in EXTRA_DATASETS.items()}
+    if sim.n_others:
+        extras["others_position"] = ((sim.n_others, 2), np.float32)
     walks = []
     with RecordingWriter(
-        path, recording_meta(sim, minutes), with_position=True, with_velocity=pdr, with_present=True,
+        path, recording_meta(sim, minutes), with_position=True, with_velocity=pdr, with_present=True, with_people=True,
         extra_datasets=extras, chunk_frames=CHUNK_FRAMES,
     ) as writer:
         for chunk in iter_simulation(sim, n, pdr=pdr):
-            arrays = dict(cir=chunk.cir, t=chunk.t, position=chunk.position, present=chunk.present, link_lost=chunk.lost,
-                          fp_index=chunk.fp_index, rxpacc=chunk.rxpacc, std_noise=chunk.std_noise)
+            arrays = dict(cir=chunk.cir, t=chunk.t, position=chunk.position, present=chunk.present, people=chunk.people,
+                          link_lost=chunk.lost, fp_index=chunk.fp_index, rxpacc=chunk.rxpacc, std_noise=chunk.std_noise)
+            if sim.n_others:
+                arrays["others_position"] = chunk.others_position
             if pdr:
                 arrays["velocity"] = chunk.velocity
             writer.append(**arrays)

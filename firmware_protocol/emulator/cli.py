@@ -17,7 +17,8 @@ import click
 @click.option("--port-base", default=7000, type=click.IntRange(0, 65535), show_default=True,
               help="node i listens on port-base + i (0: any free ports)")
 @click.option("--truth-out", type=click.Path(dir_okay=False, writable=True), default=None,
-              help="CSV t,x,y: the true position of each superframe, t in Unix seconds at SYNC")
+              help="CSV t,x,y,people: the true position of each superframe, t in Unix seconds at SYNC, and how "
+                   "many people are in the room")
 @click.option("--fault", "faults", multiple=True, metavar="NAME=VALUE",
               help="fault setting for all nodes, or nodeN.NAME=VALUE for one (repeatable), e.g. "
                    "drop_rate=0.05, corrupt_rate=1e-4, delay_ms=20, duplicate_rate=0.01, "
@@ -28,9 +29,11 @@ import click
 @click.option("--others", type=int, default=0, show_default=True, help="more walkers, never in --truth-out")
 @click.option("--absent-fraction", "absent_fraction", type=float, default=0.0, show_default=True,
               help="fraction of the time the person is out of the room (--truth-out: empty x,y then)")
+@click.option("--others-absent-fraction", "others_absent_fraction", type=float, default=0.0, show_default=True,
+              help="the same for each of the other walkers (each on its own schedule)")
 def emulate(scenario: str, person: str, seed: int, host: str, port_base: int, truth_out: str | None,
             faults: tuple[str, ...], use_pty: bool, seconds: float | None, session: int, others: int,
-            absent_fraction: float) -> None:
+            absent_fraction: float, others_absent_fraction: float) -> None:
     """Emulated DW1000 nodes speaking firmware_protocol/PROTOCOL.md around a simulated walk."""
     from pcc.firmware_protocol.emulator.faults import parse_fault_specs
     from pcc.firmware_protocol.emulator.mesh import EmulatedMesh
@@ -39,7 +42,7 @@ def emulate(scenario: str, person: str, seed: int, host: str, port_base: int, tr
     if port_base and port_base + 5 > 65535:
         raise click.BadParameter(f"{port_base} + node ids exceed 65535", param_hint="--port-base")
     mesh = EmulatedMesh(scenario, person, seed, list(faults), truth_out=truth_out, session=session, others=others,
-                        absent_fraction=absent_fraction)
+                        absent_fraction=absent_fraction, others_absent_fraction=others_absent_fraction)
     # The handler only records the signal; the main thread looks every 0.1 s. Setting a
     # threading.Event from a handler can deadlock: the handler runs in the main thread, which may
     # hold the Event's own lock at that moment (inside `Event.wait`), as a Ctrl-C right after start

@@ -31,14 +31,14 @@ __all__ = ["EmulatedMesh", "EmulatedNode", "Faults", "default_schedule", "load_s
 
 
 def load_source(scenario: str = "office", person: str = "P1", seed: int = 0, *, session: int = 0, others: int = 0,
-                absent_fraction: float = 0.0) -> ReportSource:
+                absent_fraction: float = 0.0, others_absent_fraction: float = 0.0) -> ReportSource:
     """The simulator of docs/ARCHITECTURE.md (person "none": an empty room); UserError for an
     unknown scenario or person or a bad session, number of others or absent fraction."""
     from pcc.simulator import MeshSimulator, load_scenario
     from pcc.simulator.cli import scene_person
 
     return MeshSimulator(load_scenario(scenario), scene_person(person), seed=seed, session=session, others=others,
-                         absent_fraction=absent_fraction)
+                         absent_fraction=absent_fraction, others_absent_fraction=others_absent_fraction)
 
 
 def _role(node: Any) -> m.Role:
@@ -53,9 +53,10 @@ class EmulatedMesh:
                  faults: Faults | list[str] | tuple[str, ...] | None = None, *,
                  truth_out: str | Path | None = None, rate_hz: float = 40.0,
                  source: ReportSource | None = None, session: int = 0, others: int = 0,
-                 absent_fraction: float = 0.0) -> None:
+                 absent_fraction: float = 0.0, others_absent_fraction: float = 0.0) -> None:
         self.source = source if source is not None else load_source(
-            scenario, person, seed, session=session, others=others, absent_fraction=absent_fraction)
+            scenario, person, seed, session=session, others=others, absent_fraction=absent_fraction,
+            others_absent_fraction=others_absent_fraction)
         n = len(self.source.nodes)
         if faults is None:
             per_node = [Faults() for _ in range(n)]

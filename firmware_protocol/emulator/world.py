@@ -48,7 +48,8 @@ class SimFrame:
     std_noise: np.ndarray
     lde_threshold: np.ndarray
     lost: np.ndarray  # (L,) bool
-    present: bool = True  # someone is in the room (the truth row has an empty x,y otherwise)
+    present: bool = True  # the walker is in the room (the truth row has an empty x,y otherwise)
+    people: int = 1  # how many people are in the room (the walker and the others who are in)
 
 
 @dataclass
@@ -133,14 +134,14 @@ class World:
         self._walker = source.walker(rate_hz=rate_hz)
         self._pending: list[SimFrame] = []
         self.underruns = 0  # SYNCs that had to wait for the simulator
-        self.truth: list[tuple[int, float, float, float]] = []  # (seq, t, x, y), the last 10 000
+        self.truth: list[tuple[int, float, float, float, int]] = []  # (seq, t, x, y, people), the last 10 000
         self._truth_file = None
         self._truth_writer = None
         self._truth_flushed = 0.0
         if truth_out is not None:
             self._truth_file = open(truth_out, "w", newline="")  # noqa: SIM115 - closed in close()
             self._truth_writer = csv.writer(self._truth_file)
-            self._truth_writer.writerow(["t", "x", "y"])
+            self._truth_writer.writerow(["t", "x", "y", "people"])
             self._truth_file.flush()
         self._thread = threading.Thread(target=self._produce, name="pcc-emulator-world", daemon=True)
         self._thread.start()
@@ -155,6 +156,9 @@ class World:
                 present = getattr(rep, "present", None)
                 if present is None:
                     present = np.ones(len(walk.position), dtype=bool)
+                people = getattr(rep, "people", None)
+                if people is None:
+                    people = present.astype(np.uint8)
                 frames = []
                 for k in range(len(walk.position)):
                     frames.append(SimFrame(
@@ -162,7 +166,7 @@ class World:
                         cir=np.asarray(rep.cir[k]), fp_index=np.asarray(rep.fp_index[k]),
                         rxpacc=np.asarray(rep.rxpacc[k]), std_noise=np.asarray(rep.std_noise[k]),
                         lde_threshold=np.asarray(rep.lde_threshold[k]), lost=np.asarray(rep.lost[k]),
-                        present=bool(present[k]),
+                        present=bool(present[k]), people=int(people[k]),
                     ))
                 index += len(frames)
                 while not self._stop.is_set():
@@ -205,13 +209,13 @@ class World:
             while len(self._cache) > 256:
                 self._cache.popitem(last=False)
             x, y = (float(frame.position[0]), float(frame.position[1])) if frame.present else (float("nan"),) * 2
-            self.truth.append((seq, t, x, y))
+            self.truth.append((seq, t, x, y, frame.people))
             if len(self.truth) > 10_000:
                 del self.truth[:1000]
             if self._truth_writer is not None:
                 # nobody in the room: an empty x,y (docs/contract.md)
                 xy = [f"{x:.4f}", f"{y:.4f}"] if frame.present else ["", ""]
-                self._truth_writer.writerow([f"{t:.6f}", *xy])
+                self._truth_writer.writerow([f"{t:.6f}", *xy, frame.people])
                 if t - self._truth_flushed >= 0.2:
                     self._truth_file.flush()
                     self._truth_flushed = t

@@ -49,11 +49,12 @@ def test_emulate_serves_six_nodes_and_writes_truth_until_stopped(tmp_path, sig=s
             rows = list(csv.reader(truth.open()))
         finally:
             gw.close()
-        assert rows[0] == ["t", "x", "y"]
+        assert rows[0] == ["t", "x", "y", "people"]
         assert len(rows) == 21
         dt = []
         for seq, row in enumerate(rows[1:]):
-            t, x, y = map(float, row)
+            t, x, y = map(float, row[:3])
+            assert row[3] == "1"
             dt.append(abs(t - gw.sync_times[seq]))  # the gateway's clock at SYNC
             assert 0 < x < 20 and 0 < y < 20
         assert sorted(dt)[len(dt) // 2] < 0.005 and max(dt) < 0.1  # a few ms; the tail is a loaded machine
@@ -72,7 +73,7 @@ def test_emulate_exits_cleanly_on_ctrl_c(tmp_path):
     # a host with heavy CPU steal took more than 20 s once, so the bound here is theirs plus margin
     out, err = proc.communicate(timeout=45)
     assert proc.returncode == 0 and "Traceback" not in err
-    assert (tmp_path / "t.csv").read_text().splitlines() == ["t,x,y"]
+    assert (tmp_path / "t.csv").read_text().splitlines() == ["t,x,y,people"]
 
 
 def test_emulate_rejects_bad_settings_in_one_line():

@@ -143,8 +143,9 @@ def test_superframes_over_tcp_carry_the_simulated_cirs(fresh_mesh):
     truth = mesh.world.truth
     assert [row[0] for row in truth] == list(range(n_sf))
     positions = np.concatenate([w.position for w in walk_parts])[:n_sf]
-    np.testing.assert_allclose([row[2:] for row in truth], positions, atol=1e-9)
-    dt = np.array([abs(t - gw.sync_times[seq]) for seq, t, _, _ in truth])
+    np.testing.assert_allclose([row[2:4] for row in truth], positions, atol=1e-9)
+    assert {row[4] for row in truth} == {1}  # the walker alone
+    dt = np.array([abs(t - gw.sync_times[seq]) for seq, t, _, _, _ in truth])
     assert np.median(dt) < 0.005 and dt.max() < 0.1  # a few ms; the tail is a loaded CI machine
 
 

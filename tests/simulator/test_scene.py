@@ -90,16 +90,66 @@ def test_emulator_truth_has_an_empty_xy_while_nobody_is_there(tmp_path):
     finally:
         world.close()
     rows = list(csv.reader(path.open()))
-    assert rows[0] == ["t", "x", "y"] and len(rows) == 6
-    assert all(r[1] == "" and r[2] == "" and float(r[0]) > 1e9 for r in rows[1:])
+    assert rows[0] == ["t", "x", "y", "people"] and len(rows) == 6
+    assert all(r[1] == "" and r[2] == "" and r[3] == "0" and float(r[0]) > 1e9 for r in rows[1:])
 
 
 def test_emulate_takes_the_same_four_options(tmp_path, capsys):
     truth = tmp_path / "t.csv"
     rc = main(["emulate", "--port-base", "0", "--seconds", "0.3", "--truth-out", str(truth), "--person", "none",
-               "--session", "2", "--others", "1", "--absent-fraction", "0.2"])
+               "--session", "2", "--others", "1", "--absent-fraction", "0.2", "--others-absent-fraction", "0.3"])
     err = capsys.readouterr().err
     assert rc == 0, err
+    rows = list(csv.reader(truth.open()))
+    assert rows[0] == ["t", "x", "y", "people"] and {r[3] for r in rows[1:]} <= {"0", "1"}
     rc = main(["emulate", "--port-base", "0", "--seconds", "0.1", "--others", "-3"])
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 2 and len(err) == 1 and "--others must be >= 0" in err[0]
+
+    rc = main(["emulate", "--port-base", "0", "--seconds", "0.1", "--others", "1", "--others-absent-fraction", "1.5"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and "--others-absent-fraction must be in [0, 1)" in err[0]
+
+
+def test_the_other_walkers_come_and_go_each_on_their_own_schedule(office):
+    t = np.arange(0, 7200, 0.025)
+    inside = np.stack([Presence(0.5, seed=14, stream=k).present(t) for k in (1, 2)], axis=1)
+    assert 0.4 < inside[:, 0].mean() < 0.6 and 0.4 < inside[:, 1].mean() < 0.6
+    assert (inside[:, 0] != inside[:, 1]).mean() > 0.3  # not together: each has a schedule of its own
+    assert (inside[:, 0] != Presence(0.5, seed=14).present(t)).mean() > 0.3  # nor with the labelled walker
+    # the simulator follows those schedules, however the recording is cut
+    sim = MeshSimulator(office, "P1", seed=14, others=2, absent_fraction=0.3, others_absent_fraction=0.5,
+                        impairments=Impairments.none())
+    walker = sim.walker()
+    parts = [sim.reports(walker.next(n), with_clean=True) for n in (900, 1500)]
+    n = sum(len(p) for p in parts)
+    np.testing.assert_array_equal(np.concatenate([p.others_present for p in parts]), inside[:n])
+    for rep in parts:
+        people = rep.people
+        assert people.dtype == np.uint8
+        np.testing.assert_array_equal(people, rep.present.astype(int) + rep.others_present.sum(axis=1))
+        # nobody in: the windows are the empty room's; someone in: they are not
+        nobody = people == 0
+        np.testing.assert_allclose(rep.clean[nobody], rep.empty[nobody])
+        assert (np.abs(rep.clean[~nobody] - rep.empty[~nobody]).max(axis=(1, 2)) > 1.0).all()
+    assert set(np.unique(np.concatenate([p.people for p in parts]))) >= {0, 1, 2}
+
+
+def test_a_recording_counts_the_people_in_it(tmp_path):
+    out = tmp_path / "crowd.h5"
+    assert main(["simulate", "--out", str(out), "--person", "P1", "--minutes", "1.5", "--seed", "16", "--others", "1",
+                 "--absent-fraction", "0.4", "--others-absent-fraction", "0.4", "--no-pdr", "--quiet"]) == 0
+    rec = read_recording(out)
+    assert rec.people is not None and rec.people.dtype == np.uint8 and rec.people.shape == (len(rec),)
+    assert set(np.unique(rec.people)) == {0, 1, 2}
+    np.testing.assert_array_equal(rec.present, rec.people > 0)  # `present`: someone is in the room
+    labelled = np.isfinite(rec.position).all(axis=1)  # the labelled walker's position while they are in
+    assert (rec.people[labelled] >= 1).all() and (rec.present & ~labelled).any()
+    others = rec.extras["others_position"]
+    assert others.shape == (len(rec), 1, 2)
+    np.testing.assert_array_equal(np.isfinite(others[:, 0, 0]), rec.people - labelled == 1)
+    assert rec.meta.extra["others_absent_fraction"] == 0.4
+    # in memory the same
+    mem = simulate_recording("office", "P1", minutes=1.5, seed=16, pdr=False, others=1, absent_fraction=0.4,
+                             others_absent_fraction=0.4)
+    np.testing.assert_array_equal(mem.people, rec.people)
