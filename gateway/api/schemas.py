@@ -19,9 +19,11 @@ class PositionOut(BaseModel):
     type: Literal["position"] = "position"
     seq: int
     t: float = Field(description="Unix seconds of the superframe")
-    x: float | None = Field(description="metres, room frame; null until a transform is known")
+    x: float | None = Field(description="metres, room frame; null until a transform is known, while nobody is "
+                            "there and while two or more people are (`people` 2, docs/people.md)")
     y: float | None
-    chart: list[float] | None = Field(description="[u, v], the network's chart coordinates; null while nobody is there")
+    chart: list[float] | None = Field(description="[u, v], the network's chart coordinates; null while nobody is there "
+                                      "and while two or more people are")
     calibrated: bool
     n_links: int = Field(description="links with a fresh report in this superframe")
     quality: float = Field(ge=0, le=1)
@@ -31,8 +33,12 @@ class PositionOut(BaseModel):
     t_emit_mono: float = Field(description="CLOCK_MONOTONIC seconds when the acquisition released the epoch")
     present: bool = Field(True, description="someone is in the room (false: x, y and chart are null)")
     presence_score: float | None = Field(None, description="occupancy statistic over its entry threshold (above 1: above it)")
-    zones: list[int] = Field(default_factory=list, description="ids of the zones occupied after this position "
-                             "(debounced: docs/mqtt.md, 'Zones')")
+    people: int | None = Field(None, ge=0, le=2, description="people in the room: 0, 1, or 2 meaning two or more "
+                               "(docs/people.md); null while no empty room is known")
+    people_score: float | None = Field(None, description="the counter's statistic over its threshold for two or more "
+                                       "(above 1: above it); null while nobody is there or no empty room is known")
+    zones: list[int] | None = Field(default_factory=list, description="ids of the zones occupied after this position "
+                                    "(debounced: docs/mqtt.md, 'Zones'); null while unknown (two or more people)")
 
 
 class ChartPoint(_In):
@@ -144,7 +150,7 @@ class ZoneOut(BaseModel):
     polygon: list[list[float]]
     margin_m: float
     dwell_s: float
-    occupied: bool
+    occupied: bool | None = Field(description="null while unknown: two or more people in the room (docs/people.md)")
 
 
 class ZoneEventOut(BaseModel):
@@ -161,4 +167,7 @@ class OccupancyOut(BaseModel):
     present: bool = Field(description="someone is in the room (the latest position's `present`, else it has x/y)")
     t: float | None = Field(description="Unix seconds of the latest position")
     presence_score: float | None = Field(None, description="the detector's statistic over its entry threshold")
-    zones: dict[str, bool] = Field(description="zone id -> occupied")
+    people: int | None = Field(None, ge=0, le=2, description="people in the room: 0, 1, or 2 meaning two or more; null "
+                               "while no empty room is known (docs/people.md)")
+    people_score: float | None = Field(None, description="the counter's statistic over its threshold for two or more")
+    zones: dict[str, bool | None] = Field(description="zone id -> occupied; null while unknown (two or more people)")

@@ -72,6 +72,8 @@ async def occupancy(gateway: GatewayDep, zones: ZonesDep) -> OccupancyOut:
     latest = gateway.latest.position if gateway.latest is not None else None
     return OccupancyOut(present=latest is not None and latest.present, t=latest.t if latest else None,
                         presence_score=_rounded(latest.presence_score) if latest else None,
+                        people=latest.people if latest else None,
+                        people_score=_rounded(latest.people_score) if latest else None,
                         zones={str(k): v for k, v in zones.occupancy().items()})
 
 

@@ -59,7 +59,10 @@ class Position:
     """One superframe's answer: where (metres when calibrated), how sure, and whether anyone is there.
 
     While nobody is present `x`, `y`, `u`, `v` carry nothing (None / NaN); `xy` is the one rule
-    for "coordinates of someone present" that zones, MQTT and the API use.
+    for "coordinates of someone present" that zones, MQTT and the API use. `people` counts who is
+    there (0, 1, or 2 meaning two or more; None while the room's empty room is not known): with
+    two or more, no one position is right, so `x`, `y` and the chart carry nothing and `quality`
+    is 0 (docs/people.md).
     """
 
     seq: int
@@ -77,13 +80,21 @@ class Position:
     t_emit_mono: float
     present: bool = True
     presence_score: float | None = None
+    people: int | None = None
+    people_score: float | None = None
 
     @property
     def xy(self) -> tuple[float, float] | None:
-        """(x, y) in metres of someone present, else None (nobody there, or not calibrated)."""
+        """(x, y) in metres of one person present, else None (nobody there, two or more, or not
+        calibrated)."""
         if self.present and self.x is not None and self.y is not None:
             return self.x, self.y
         return None
+
+    @property
+    def crowded(self) -> bool:
+        """Two or more people: the position's coordinates are held (docs/people.md)."""
+        return self.people is not None and self.people >= 2
 
     def to_message(self) -> dict:
         """The docs/contract.md position object (plus `type`, `degraded` and latency diagnostics)."""
@@ -93,7 +104,7 @@ class Position:
             "t": self.t,
             "x": None if self.x is None else round(self.x, 4),
             "y": None if self.y is None else round(self.y, 4),
-            "chart": [round(self.u, 5), round(self.v, 5)] if self.present else None,
+            "chart": [round(self.u, 5), round(self.v, 5)] if self.present and not self.crowded else None,
             "calibrated": self.calibrated,
             "n_links": self.n_links,
             "quality": round(self.quality, 3),
@@ -103,33 +114,40 @@ class Position:
             "t_emit_mono": self.t_emit_mono,
             "present": self.present,
             "presence_score": None if self.presence_score is None else round(self.presence_score, 3),
+            "people": self.people,
+            "people_score": None if self.people_score is None else round(self.people_score, 3),
         }
 
 
 @dataclass(frozen=True, eq=False)
 class PositionEvent(Event):
-    """A position with the zones it is in (occupied zone ids, debounced: `zones.geometry`)."""
+    """A position with the zones it is in (occupied zone ids, debounced: `zones.geometry`); None
+    while the zones' occupancy is unknown (two or more people: held, docs/people.md)."""
 
     topic: ClassVar[Topic] = Topic.POSITION
     position: Position
-    zones: tuple[int, ...] = ()
+    zones: tuple[int, ...] | None = ()
 
     def to_message(self) -> dict:
         message = self.position.to_message()
-        message["zones"] = list(self.zones)
+        message["zones"] = None if self.zones is None else list(self.zones)
         return message
 
 
 @dataclass(frozen=True, eq=False)
 class OccupancyEvent(Event):
-    """The room's presence changed (pushed on /ws and SSE; MQTT's retained occupancy)."""
+    """The room's presence or its people count changed (pushed on /ws and SSE; MQTT's retained
+    occupancy and people)."""
 
     topic: ClassVar[Topic] = Topic.OCCUPANCY
     present: bool
     t: float
+    people: int | None = None
+    people_score: float | None = None
 
     def to_message(self) -> dict:
-        return {"type": "occupancy", "present": self.present, "t": self.t}
+        return {"type": "occupancy", "present": self.present, "t": self.t, "people": self.people,
+                "people_score": None if self.people_score is None else round(self.people_score, 3)}
 
 
 @dataclass(frozen=True)

@@ -43,6 +43,7 @@ from pcc.gateway.service.pipeline.chart_background import ChartBackground
 from pcc.gateway.service.pipeline.inference import LoadedModel
 from pcc.gateway.service.pipeline.latency import LatencyHistograms
 from pcc.gateway.service.pipeline.model_manager import SHIPPED_MODEL_DIR, ModelManager, find_default_model
+from pcc.gateway.service.pipeline.people_count import PeopleStage, load_count_model
 from pcc.gateway.service.pipeline.positions import PositionEstimator, Transform
 from pcc.gateway.service.pipeline.publisher import Publisher
 from pcc.gateway.service.pipeline.room_monitor import RoomMonitor, ignored_taps
@@ -101,8 +102,10 @@ class Gateway:
                                 background_path=settings.data_dir / "empty_room.npz" if settings.keep_background else None,
                                 ignore=ignored_taps(self.room_plan.ignore_areas_m, mesh), chart_background=chart_background)
         self.zone_tracker = ZoneTracker()
+        self.people = self._people_stage(settings, rate_hz)
         self.pipeline = SuperframePipeline(room=self.room, estimator=self.estimator, zones=self.zone_tracker,
-                                           latency=self.latency, presence_detection=settings.presence_detection)
+                                           latency=self.latency, presence_detection=settings.presence_detection,
+                                           people=self.people)
         self.publisher = Publisher(self.bus, self.latency)
         self.worker: SuperframeWorker = SuperframeWorker(self.pipeline.process, self.publisher.deliver)
         # built at start, once the database is open
@@ -118,6 +121,14 @@ class Gateway:
         self._loop_thread: int | None = None
         self._tasks: list[asyncio.Task] = []
         self.running = False
+
+    @staticmethod
+    def _people_stage(settings: ServeSettings, rate_hz: float) -> PeopleStage | None:
+        """The people count (docs/people.md), unless switched off; without a count model, `people` is null."""
+        if not settings.people_counting:
+            return None
+        path = settings.people_model if settings.people_model is not None else SHIPPED_MODEL_DIR / "people.npz"
+        return PeopleStage(load_count_model(path), rate_hz=rate_hz)
 
     # ----- life cycle ----------------------------------------------------------------------
     async def start(self) -> None:
@@ -261,6 +272,6 @@ class Gateway:
             mesh_events=self.mesh_events.health() if self.mesh_events else MeshEventsHealth(),
             zones=self.zones.health() if self.zones else ZonesHealth(),
             mqtt=MqttHealth(**self.mqtt.snapshot()) if self.mqtt else None,
-            occupancy=self.room.occupancy(),
+            occupancy={**self.room.occupancy(), "people": self.people.describe() if self.people else None},
             environment_change=self.room.environment_change(),
         )

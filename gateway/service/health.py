@@ -117,6 +117,12 @@ class ChartBackgroundHealth(BaseModel):
     capturing: bool
 
 
+class PeopleHealth(BaseModel):
+    people: int | None = Field(description="0, 1, or 2 (two or more); null while unknown (no empty room of this room)")
+    probability: float | None = Field(description="the classifier's P(two or more) over the last second")
+    counting: bool = Field(description="a count model is loaded")
+
+
 class OccupancyHealth(BaseModel):
     present: bool
     t: float
@@ -130,6 +136,7 @@ class OccupancyHealth(BaseModel):
                                              "presence_ignore_areas_m reach and those that changed at a re-learning")
     chart_background: ChartBackgroundHealth | None = Field(
         None, description="complex_residual models: the chart's empty room (docs/presence.md); null for other models")
+    people: PeopleHealth | None = Field(None, description="the people count (docs/people.md); null when switched off")
 
 
 class EnvironmentChange(BaseModel):

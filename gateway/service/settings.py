@@ -60,6 +60,10 @@ class ServeSettings(BaseSettings):
 
     presence_detection: bool = Field(True, description="occupancy from the CIRs; off: always present (x, y never null)")
     keep_background: bool = Field(True, description="keep the empty-room background in <data_dir>/empty_room.npz")
+    people_counting: bool = Field(True, description="count the people in the room (0, 1, two or more: docs/people.md); "
+                                  "with two or more, positions carry no coordinates and zones are held")
+    people_model: Path | None = Field(None, description="the count's classifier (.npz, `python -m pcc.models.people`); "
+                                      "default: the shipped models/pretrained/people.npz")
     presence_ignore_areas_m: list[list[tuple[float, float]]] | None = Field(
         None, description="floor areas [[[x, y], ...], ...] in metres where something moves by itself (a door's "
                           "swing, a curtain): the CIR taps their reflections reach do not count as presence "

@@ -91,12 +91,13 @@ def epoch_at(seq: int, u: float, v: float, *, t: float | None = None, n_links: i
 
 
 def position_event(seq: int, t: float, *, x: float | None = 1.0, y: float | None = 2.0, zones=(),
-                   present: bool = True, quality: float = 0.9) -> PositionEvent:
-    """A position event as the pipeline publishes it (calibrated; no coordinates when `x` is None)."""
+                   present: bool = True, quality: float = 0.9, people: int | None = None) -> PositionEvent:
+    """A position event as the pipeline publishes it (calibrated; no coordinates when `x` is None;
+    `zones` None: unknown, as with two or more people)."""
     position = Position(seq=seq, t=t, x=x, y=None if x is None else y, u=0.1, v=0.2, calibrated=True, n_links=14,
                         quality=quality, degraded=False, latency_ms=1.0, t_report_mono=time.monotonic(),
-                        t_emit_mono=time.monotonic(), present=present)
-    return PositionEvent(position, tuple(zones))
+                        t_emit_mono=time.monotonic(), present=present, people=people)
+    return PositionEvent(position, None if zones is None else tuple(zones))
 
 
 @dataclass

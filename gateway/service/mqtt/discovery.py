@@ -5,6 +5,8 @@ names the device, the software that made the message (`origin`) and its componen
 mapping under `components` with its platform and a `unique_id`:
 
 * `occupancy` - binary_sensor (device_class occupancy) on `<prefix>/<id>/occupancy`, ON/OFF;
+* `people` - sensor on `<prefix>/<id>/people`: how many people are in the room, 0, 1 or 2 (two or
+  more); `None` (unknown) while the gateway has no empty room yet (docs/people.md);
 * `zone_<zone id>` - one binary_sensor per zone on `<prefix>/<id>/zone/<zone id>/occupancy`;
 * `x`, `y` - sensors in metres (device_class distance, state_class measurement) read from the
   position object with a value template; a null coordinate renders as `None`, which Home
@@ -45,6 +47,14 @@ def zone_component_id(zone_id: int) -> str:
     return f"zone_{int(zone_id)}"
 
 
+def people_component(uid: str, topics: Topics) -> dict:
+    """The people count beside the occupancy binary_sensor (2 means two or more)."""
+    return {
+        "platform": "sensor", "unique_id": f"{uid}_people", "name": "People", "icon": "mdi:account-multiple",
+        "state_class": "measurement", "suggested_display_precision": 0, "state_topic": topics.people,
+    }
+
+
 def discovery_payload(*, gateway_id: str, topics: Topics, zones: Sequence[ZoneRef], removed_zone_ids: Iterable[int] = (),
                       sw_version: str = __version__, device_name: str | None = None) -> dict:
     """The device discovery document (publish it retained, as JSON, on `discovery_topic`)."""
@@ -55,6 +65,7 @@ def discovery_payload(*, gateway_id: str, topics: Topics, zones: Sequence[ZoneRe
             "device_class": "occupancy", "state_topic": topics.occupancy, "payload_on": "ON", "payload_off": "OFF",
         },
     }
+    components["people"] = people_component(uid, topics)
     for axis in ("x", "y"):
         components[axis] = {
             "platform": "sensor", "unique_id": f"{uid}_{axis}", "name": f"Position {axis}",

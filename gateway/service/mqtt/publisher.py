@@ -83,8 +83,14 @@ class Throttle:
         return False
 
 
-def _on_off(value: bool) -> str:
-    return "ON" if value else "OFF"
+def _on_off(value: bool | None) -> str:
+    """A binary state; None (unknown: two or more people, for a zone) is Home Assistant's `None`."""
+    return "None" if value is None else "ON" if value else "OFF"
+
+
+def _count(people: int | None) -> str:
+    """The people count as a retained payload; None (no empty room known yet) is Home Assistant's `None`."""
+    return "None" if people is None else str(int(people))
 
 
 @dataclass
@@ -110,8 +116,10 @@ class Outbox:
         self._connected = False
         self.stats = OutboxStats()
         self._present: bool | None = None
+        self._people: int | None = None
+        self._people_counted = False  # a count came since start (before one does, the topic is left alone)
         self._zone_names: dict[int, str] = {}
-        self._zone_occupied: dict[int, bool] = {}
+        self._zone_occupied: dict[int, bool | None] = {}
         self._removed_zones: set[int] = set()
         self._dirty: OrderedDict[str, str] = OrderedDict()  # retained topic -> latest payload not yet sent
         self._queue: deque[Outgoing] = deque()
@@ -139,13 +147,15 @@ class Outbox:
             self._on_zone_event(event)
         elif isinstance(event, OccupancyEvent):
             self._set_present(event.present)
+            self._set_people(event.people)
 
     def _on_position(self, event: PositionEvent) -> None:
         position = event.position
         self._set_present(position.present)
-        inside = set(event.zones)  # the debounced state: repairs a zone event the bus dropped
+        self._set_people(position.people)
+        inside = None if event.zones is None else set(event.zones)  # the debounced state: repairs a dropped zone event
         for zone_id in self._zone_names:
-            self._set_zone(zone_id, zone_id in inside)
+            self._set_zone(zone_id, None if inside is None else zone_id in inside)
         if not math.isfinite(position.t) or not self.throttle.due(position.t):
             self.stats.positions_throttled += 1
             return
@@ -165,14 +175,20 @@ class Outbox:
             self._present = present
             self._dirty[self.topics.occupancy] = _on_off(present)
 
-    def _set_zone(self, zone_id: int, occupied: bool) -> None:
+    def _set_people(self, people: int | None) -> None:
+        if people != self._people:
+            self._people = people
+            self._people_counted = True
+            self._dirty[self.topics.people] = _count(people)
+
+    def _set_zone(self, zone_id: int, occupied: bool | None) -> None:
         if zone_id not in self._zone_names:
             return
         if self._zone_occupied.get(zone_id) != occupied:
             self._zone_occupied[zone_id] = occupied
             self._dirty[self.topics.zone_occupancy(zone_id)] = _on_off(occupied)
 
-    def set_zones(self, zones: Sequence[ZoneRef], occupied: dict[int, bool] | None = None) -> None:
+    def set_zones(self, zones: Sequence[ZoneRef], occupied: dict[int, bool | None] | None = None) -> None:
         """The zones now defined (after an API change): new ones get a retained state, removed
         ones have theirs cleared, and discovery is sent again."""
         occupied = occupied or {}
@@ -186,7 +202,8 @@ class Outbox:
         changed = new != self._zone_names
         self._zone_names = new
         for zone_id in new:
-            state = bool(occupied.get(zone_id, self._zone_occupied.get(zone_id, False)))
+            state = occupied.get(zone_id, self._zone_occupied.get(zone_id, False))
+            state = None if state is None else bool(state)
             if zone_id not in self._zone_occupied or self._zone_occupied[zone_id] != state:
                 self._zone_occupied[zone_id] = state
                 self._dirty[self.topics.zone_occupancy(zone_id)] = _on_off(state)
@@ -212,6 +229,8 @@ class Outbox:
         out = []
         if self._present is not None:
             out.append(Outgoing(self.topics.occupancy, _on_off(self._present), QOS_STATE, True))
+        if self._people_counted:
+            out.append(Outgoing(self.topics.people, _count(self._people), QOS_STATE, True))
         for zone_id in sorted(self._zone_names):
             out.append(Outgoing(self.topics.zone_occupancy(zone_id), _on_off(self._zone_occupied.get(zone_id, False)),
                                 QOS_STATE, True))
@@ -292,7 +311,7 @@ class MqttPublisher:
             self.bus.unsubscribe(self._subscription)
             self._subscription = None
 
-    def set_zones(self, zones: Sequence[ZoneRef], occupied: dict[int, bool] | None = None) -> None:
+    def set_zones(self, zones: Sequence[ZoneRef], occupied: dict[int, bool | None] | None = None) -> None:
         """Call on the loop after zones changed; discovery and retained states follow."""
         self.outbox.set_zones(zones, occupied)
         self._wake.set()

@@ -29,6 +29,10 @@ class Topics:
         return f"{self.base}/occupancy"
 
     @property
+    def people(self) -> str:
+        return f"{self.base}/people"
+
+    @property
     def event(self) -> str:
         return f"{self.base}/event"
 

@@ -120,13 +120,14 @@ class PositionEstimator:
         self._reset_pending = True
 
     def absent(self, *, seq: int, t: float, n_fresh: int, degraded: bool, t_report_mono: float, t_done_mono: float,
-               t_emit_mono: float, presence_score: float | None) -> Position:
-        """Nobody in the room: no position, and the next one starts the filter afresh."""
+               t_emit_mono: float, presence_score: float | None, present: bool = False) -> Position:
+        """Nobody in the room (or, `present` True, two or more people, whom no one position
+        describes: docs/people.md): no position, and the next one starts the filter afresh."""
         self._reset_pending = True
         return Position(seq=int(seq), t=float(t), x=None, y=None, u=math.nan, v=math.nan,
                         calibrated=self._transform is not None, n_links=int(n_fresh), quality=0.0, degraded=bool(degraded),
                         latency_ms=(t_done_mono - t_report_mono) * 1e3, t_report_mono=float(t_report_mono),
-                        t_emit_mono=float(t_emit_mono), present=False, presence_score=presence_score)
+                        t_emit_mono=float(t_emit_mono), present=bool(present), presence_score=presence_score)
 
     def update(self, *, seq: int, t: float, chart: np.ndarray, n_fresh: int, n_links: int, degraded: bool,
                t_report_mono: float, t_done_mono: float, t_emit_mono: float | None = None) -> Position:

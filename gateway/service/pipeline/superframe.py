@@ -1,9 +1,11 @@
-"""One superframe's path, top to bottom: epoch -> presence -> chart -> position -> zones.
+"""One superframe's path, top to bottom: epoch -> presence -> people -> chart -> position -> zones.
 
     epoch --RoomMonitor.update--> presence: is anyone there?
-          --LoadedModel.epoch_chart--> chart, only if someone is (an empty room's is not computed)
+          --LoadedModel.epoch_tensor--> the chart's input, only if someone is
+          --PeopleStage.update--> how many: 0, 1, two or more (from that input; docs/people.md)
+          --LoadedModel.run_tensor--> chart, only for one person (an empty room's, or two people's, is not computed)
           --PositionEstimator--> position: metres once calibrated, smoothing, quality
-          --ZoneTracker--> the zones it is in, and who entered or left one
+          --ZoneTracker--> the zones it is in, and who entered or left one (held while two or more)
           = SuperframeOutput, which the publisher puts on the bus (`pipeline.publisher`)
 
 `SuperframePipeline.process` runs on the superframe worker (inline, or its thread) and does no
@@ -23,10 +25,12 @@ from pcc.gateway.contract import Epoch
 from pcc.gateway.service.events import OccupancyEvent, Position, PositionEvent, ZoneEvent
 from pcc.gateway.service.pipeline.inference import LoadedModel
 from pcc.gateway.service.pipeline.latency import LatencyHistograms
+from pcc.gateway.service.pipeline.people_count import PeopleStage
 from pcc.gateway.service.pipeline.positions import PositionEstimator, Transform
 from pcc.gateway.service.pipeline.room_monitor import RoomMonitor
 from pcc.gateway.service.zones.geometry import ZoneTracker
 from pcc.runtime.environment import InputStats
+from pcc.runtime.people import PeopleState
 from pcc.runtime.presence import PresenceState
 
 #: superframes the latency windows of /health keep
@@ -38,7 +42,7 @@ ALWAYS_PRESENT = PresenceState(present=True, score=float("nan"), changed=False)
 class SuperframeOutput:
     position: PositionEvent
     zone_events: tuple[ZoneEvent, ...]
-    occupancy: OccupancyEvent | None  # presence changed with this superframe (or the last one published)
+    occupancy: OccupancyEvent | None  # presence or the count changed with this superframe (or the last one published)
 
 
 def _window() -> deque[float]:
@@ -64,15 +68,17 @@ class SuperframePipeline:
     estimator : chart -> position.
     zones : the zone tracker the zone service keeps up to date with the zone set.
     presence_detection : False: everyone is always present (the `presence_detection` setting).
+    people : the people count (None: not counted, `people` stays null).
     """
 
     def __init__(self, *, room: RoomMonitor, estimator: PositionEstimator, zones: ZoneTracker,
-                 latency: LatencyHistograms, presence_detection: bool = True) -> None:
+                 latency: LatencyHistograms, presence_detection: bool = True, people: PeopleStage | None = None) -> None:
         self.room = room
         self.estimator = estimator
         self.zones = zones
         self.latency = latency
         self.presence_detection = bool(presence_detection)
+        self.people = people
         self.model: LoadedModel | None = None
         self.stats = ChartStats()
         self._occupancy_change_due = False  # a presence change not yet published
@@ -91,16 +97,23 @@ class SuperframePipeline:
         model = self.model
         assert model is not None, "no model swapped in"
         presence = self._presence(epoch)
-        chart = self._chart(model, epoch) if presence.present else None
+        t_start = time.monotonic()
+        tensor = model.epoch_tensor(epoch) if presence.present else None
+        people = self._people(model, tensor, presence, epoch)
+        crowded = people.people is not None and people.people >= 2
+        chart = self._chart(model, epoch, tensor, t_start) if tensor is not None and not crowded else None
         if chart is not None and not np.isfinite(chart).all():
             self.stats.nonfinite_charts += 1
             return None
         self._room_background_to(model)  # from the next superframe on
-        position = self._position(epoch, model, chart, presence)
-        zones, zone_events = self.zones.update(position.t, position.xy)
-        occupancy = OccupancyEvent(position.present, position.t) if self._occupancy_change_due else None
+        position = self._with_people(self._position(epoch, model, chart, presence, crowded), people)
+        zones, zone_events = self.zones.update(position.t, position.xy, held=crowded)
+        occupancy = None
+        if self._occupancy_change_due:
+            occupancy = OccupancyEvent(position.present, position.t, position.people, position.people_score)
         self._occupancy_change_due = False
-        return SuperframeOutput(PositionEvent(position, tuple(zones)), tuple(zone_events), occupancy)
+        return SuperframeOutput(PositionEvent(position, None if zones is None else tuple(zones)), tuple(zone_events),
+                                occupancy)
 
     def _presence(self, epoch: Epoch) -> PresenceState:
         presence = self.room.update(epoch) if self.presence_detection else ALWAYS_PRESENT
@@ -108,9 +121,25 @@ class SuperframePipeline:
             self._occupancy_change_due = True
         return presence
 
-    def _chart(self, model: LoadedModel, epoch: Epoch) -> np.ndarray:
-        t_start = time.monotonic()
-        chart = model.epoch_chart(epoch)
+    def _people(self, model: LoadedModel, tensor: np.ndarray | None, presence: PresenceState,
+                epoch: Epoch) -> PeopleState:
+        """The count from the chart's input; a change is published like presence's."""
+        if self.people is None:
+            return PeopleState(None, None, False)
+        people = self.people.update(model, tensor, presence.present, epoch.usable_mask)
+        if people.changed:
+            self._occupancy_change_due = True
+        return people
+
+    @staticmethod
+    def _with_people(position: Position, people: PeopleState) -> Position:
+        if people.people is None and people.score is None:
+            return position
+        return dataclasses.replace(position, people=people.people, people_score=people.score)
+
+    def _chart(self, model: LoadedModel, epoch: Epoch, tensor: np.ndarray, t_start: float) -> np.ndarray:
+        """The network on the epoch's input (`t_start`: when its preprocessing began)."""
+        chart = np.asarray(model.run_tensor(tensor)[0], dtype=np.float64)
         t_done = time.monotonic()
         s = self.stats
         s.processed += 1
@@ -120,18 +149,19 @@ class SuperframePipeline:
         self.latency.inference.observe(t_done - t_start)
         return chart
 
-    def _position(self, epoch: Epoch, model: LoadedModel, chart: np.ndarray | None, presence: PresenceState) -> Position:
+    def _position(self, epoch: Epoch, model: LoadedModel, chart: np.ndarray | None, presence: PresenceState,
+                  crowded: bool = False) -> Position:
         if chart is None:
             self.stats.uncharted += 1
         n_fresh = model.n_fresh(epoch.link_mask)
         # no empty room known yet: the statistic measures against nothing, so none is reported
         score = None if (not self.presence_detection or self.room.detector.learning) else presence.score
         t_done = time.monotonic()
-        if not presence.present:
+        if not presence.present or crowded:  # nobody, or two or more whom no one position describes
             return self.estimator.absent(
                 seq=epoch.seq, t=epoch.t, n_fresh=n_fresh, degraded=bool(epoch.degraded),
                 t_report_mono=float(epoch.t_last_report_monotonic), t_done_mono=t_done,
-                t_emit_mono=float(epoch.t_emit_monotonic), presence_score=score)
+                t_emit_mono=float(epoch.t_emit_monotonic), presence_score=score, present=presence.present)
         position = self.estimator.update(
             seq=epoch.seq, t=epoch.t, chart=chart, n_fresh=n_fresh, n_links=len(model.info.links),
             degraded=bool(epoch.degraded), t_report_mono=float(epoch.t_last_report_monotonic), t_done_mono=t_done,

@@ -24,6 +24,11 @@ A position in the band of width 2 x `margin_m` around the edge, or one on the oc
 breaks the run. The event's `t` is the time of the superframe that completed the run (so it
 lags the crossing by `dwell_s`); `dwell_s = 0` and `margin_m = 0` give the raw polygon test.
 Defaults: 0.2 m (about the chart's error after calibration) and 1.0 s.
+
+Held while two or more people are in the room (`update(..., held=True)`): no one position says
+where each of them is, so no zone changes state and none starts a run; every zone's occupancy is
+unknown (None) until one person is left, then the rule above resumes from the states as they were
+(docs/people.md).
 """
 
 from __future__ import annotations
@@ -165,6 +170,7 @@ class ZoneTracker:
 
     def __init__(self, zones: Sequence[Zone] = ()) -> None:
         self._states: dict[int, _State] = {}
+        self.held = False  # two or more people: every zone's occupancy unknown
         self.set_zones(zones)
 
     @property
@@ -178,16 +184,25 @@ class ZoneTracker:
         exit_ = np.array([z.exit_area for z in zones], dtype=object)
         self._set = (zones, enter, exit_)  # one reference: `update` in another thread sees all or nothing
 
-    def occupancy(self) -> dict[int, bool]:
-        """Zone id -> occupied, for every current zone."""
+    def occupancy(self) -> dict[int, bool | None]:
+        """Zone id -> occupied, for every current zone (None: unknown, while held)."""
         states = self._states
+        if self.held:
+            return {z.id: None for z in self._set[0]}
         return {z.id: bool(states.get(z.id) and states[z.id].occupied) for z in self._set[0]}
 
-    def update(self, t: float, xy: tuple[float, float] | None) -> tuple[list[int], list[ZoneEvent]]:
+    def update(self, t: float, xy: tuple[float, float] | None, *,
+               held: bool = False) -> tuple[list[int] | None, list[ZoneEvent]]:
         """Feed one position (None: nobody there, or no coordinates); returns the ids of the
-        occupied zones after it and the enter/exit events it completed."""
+        occupied zones after it and the enter/exit events it completed. `held`: two or more
+        people, the zones keep their states and their occupancy is unknown (None, no events)."""
         zones, enter_areas, exit_areas = self._set
         states = self._states
+        self.held = bool(held)
+        if held:
+            for state in states.values():
+                state.run_since_t = None
+            return None, []
         if len(states) > len(zones):  # forget zones that were removed
             ids = {z.id for z in zones}
             for stale in [k for k in states if k not in ids]:

@@ -59,7 +59,7 @@ class ZoneService:
         self._zones: dict[int, Zone] = {}
         self._lock = asyncio.Lock()
         self._pending = WriteQueue(store.log_zone_events, max_rows=MAX_PENDING_EVENTS, what="zone event")
-        self.listeners: list[Callable[[Sequence[Zone], dict[int, bool]], None]] = []
+        self.listeners: list[Callable[[Sequence[Zone], dict[int, bool | None]], None]] = []
         self.events_total = {"enter": 0, "exit": 0}
 
     # ----- the zone set --------------------------------------------------------------------
@@ -163,7 +163,8 @@ class ZoneService:
             await asyncio.sleep(flush_s)
             await self.flush()
 
-    def occupancy(self) -> dict[int, bool]:
+    def occupancy(self) -> dict[int, bool | None]:
+        """Zone id -> occupied (None: unknown, two or more people in the room)."""
         return self.tracker.occupancy()
 
     def health(self) -> ZonesHealth:

@@ -56,6 +56,30 @@ def test_outbox_occupancy_on_change_retained_and_positions_throttled():
     assert [(o.topic, o.payload) for o in box.take()] == [("pcc/gw/occupancy", "ON")]
 
 
+def test_outbox_people_retained_on_change_and_zones_unknown_while_two_or_more():
+    box = Outbox(TOPICS, position_rate_hz=2.0)
+    box.connected = True
+    box.set_zones([ZoneRef(1, "desk")])
+    box.take()
+    box.on_event(position_event(1, 1000.0, x=None, zones=[]))  # not counted: the topic is left alone
+    assert [o.topic for o in box.take() if o.retain] == ["pcc/gw/occupancy"]
+    box.on_event(position_event(2, 1000.025, zones=[1], people=1))
+    assert [(o.topic, o.payload) for o in box.take() if o.retain] == [("pcc/gw/people", "1"),
+                                                                         ("pcc/gw/zone/1/occupancy", "ON")]
+    box.on_event(position_event(3, 1000.05, zones=[1], people=1))
+    assert [o for o in box.take() if o.retain] == []  # unchanged: nothing
+    # two or more: the count says so, the zone's occupancy is unknown (Home Assistant's "None")
+    box.on_event(position_event(4, 1000.075, x=None, zones=None, people=2))
+    assert [(o.topic, o.payload) for o in box.take() if o.retain] == [("pcc/gw/people", "2"),
+                                                                         ("pcc/gw/zone/1/occupancy", "None")]
+    box.on_event(OccupancyEvent(True, 1000.1, people=1, people_score=0.4))
+    assert [(o.topic, o.payload) for o in box.take() if o.retain] == [("pcc/gw/people", "1")]
+    snapshot = [(o.topic, o.payload) for o in box.retained_snapshot()]
+    assert ("pcc/gw/people", "1") in snapshot and ("pcc/gw/zone/1/occupancy", "None") in snapshot
+    box.on_event(position_event(5, 1000.125, x=None, zones=[], people=None))  # the count lost its empty room
+    assert ("pcc/gw/people", "None") in [(o.topic, o.payload) for o in box.take() if o.retain]
+
+
 def test_outbox_events_survive_an_outage_positions_do_not():
     box = Outbox(TOPICS, position_rate_hz=2.0, buffer_size=3)
     box.set_zones([ZoneRef(1, "desk")])
@@ -94,7 +118,9 @@ def test_discovery_document():
                             removed_zone_ids=[9, 2], sw_version="1.2")
     assert discovery_topic("homeassistant", "gw") == "homeassistant/device/gw/config"
     c = doc["components"]
-    assert list(c) == ["occupancy", "x", "y", "quality", "zone_event", "zone_2", "zone_4", "zone_9"]
+    assert list(c) == ["occupancy", "people", "x", "y", "quality", "zone_event", "zone_2", "zone_4", "zone_9"]
+    assert c["people"]["platform"] == "sensor" and c["people"]["state_topic"] == "pcc/gw/people"
+    assert c["people"]["state_class"] == "measurement" and c["people"]["unique_id"] == "pcc_gw_people"
     assert c["occupancy"]["device_class"] == "occupancy" and c["occupancy"]["state_topic"] == "pcc/gw/occupancy"
     assert c["zone_4"]["state_topic"] == "pcc/gw/zone/4/occupancy" and c["zone_4"]["name"] == "Sofa occupancy"
     assert c["zone_9"] == {"platform": "binary_sensor"}  # removed: platform only
