@@ -17,6 +17,7 @@ import math
 import sys
 import tempfile
 import time
+from collections.abc import Sequence
 from pathlib import Path
 
 import click
@@ -40,7 +41,11 @@ def _speed(value: str) -> float | None:
 
 async def replay_recording(path: Path, model_dir: Path | None, speed: float | None, *, quiet: bool = True,
                            smoothing: bool = False, limit_frames: int | None = None,
-                           empty_room_s: float | None = None) -> dict:
+                           empty_room_s: float | None = None, people_counting: bool = True,
+                           zones: Sequence[dict] = (), events: list | None = None) -> dict:
+    """The replay (module docstring). `zones`: zones ({"name", "polygon", "margin_m", "dwell_s"})
+    stored before the first frame; `events`: a list that receives every position, occupancy and
+    zone event of the bus, in order (tests and benches read the messages themselves)."""
     from pcc.dataset import read_meta, read_recording
     from pcc.gateway.acquisition.recorder import recording_diag
     from pcc.gateway.acquisition.recording_source import RecordingSource
@@ -62,13 +67,16 @@ async def replay_recording(path: Path, model_dir: Path | None, speed: float | No
                         f"{model_dir} (complex_residual) needs")
     truth = rec_for_truth.position
     truth_present = rec_for_truth.present
+    truth_people = rec_for_truth.people
     times = rec_for_truth.t
     del rec_for_truth
 
     with tempfile.TemporaryDirectory(prefix="pcc-replay-") as tmp:
         settings = ServeSettings(data_dir=Path(tmp), model_dir=Path(model_dir), position_log=False, smoothing=smoothing,
-                                 ws_queue_size=100_000, health_interval_s=1.0)
+                                 ws_queue_size=100_000, health_interval_s=1.0, people_counting=people_counting)
         store = await asyncio.to_thread(Store, f"sqlite:///{tmp}/replay.db")
+        for zone in zones:
+            await asyncio.to_thread(store.add_zone, **zone)
         switch_interval_s = sys.getswitchinterval()
         sys.setswitchinterval(settings.gil_switch_interval_s)  # as `pcc serve` runs (gateway/cli.py)
         sources: list[RecordingSource] = []
@@ -86,6 +94,7 @@ async def replay_recording(path: Path, model_dir: Path | None, speed: float | No
         latencies: list[float] = []
         positions: dict[int, tuple[float | None, float | None]] = {}
         present: dict[int, bool] = {}
+        counted: dict[int, tuple[int | None, float]] = {}  # seq -> (people, quality)
 
         async def consume(sub) -> None:
             while True:
@@ -93,9 +102,19 @@ async def replay_recording(path: Path, model_dir: Path | None, speed: float | No
                 latencies.append((time.monotonic() - position.t_report_mono) * 1e3)
                 positions[position.seq] = (position.x, position.y)
                 present[position.seq] = position.present
+                counted[position.seq] = (position.people, position.quality)
 
         sub = gateway.bus.subscribe((Topic.POSITION,), label="replay", queue_size=1_000_000)
         consumer = asyncio.create_task(consume(sub))
+        if events is not None:
+            every = gateway.bus.subscribe((Topic.POSITION, Topic.OCCUPANCY, Topic.ZONE), label="replay-events",
+                                          queue_size=1_000_000)
+
+            async def keep(sub) -> None:
+                while True:
+                    events.append(await sub.get())
+
+            keeper = asyncio.create_task(keep(every))
         t_start = time.monotonic()
         cpu_start = time.process_time()  # every thread of this process: what one core would have to do
         try:
@@ -110,6 +129,10 @@ async def replay_recording(path: Path, model_dir: Path | None, speed: float | No
             cpu_s = time.process_time() - cpu_start
         finally:
             consumer.cancel()
+            if events is not None:
+                while not every.queue.empty():
+                    events.append(every.get_nowait())
+                keeper.cancel()
             await gateway.stop()
             store.close()
             sys.setswitchinterval(switch_interval_s)
@@ -148,6 +171,7 @@ async def replay_recording(path: Path, model_dir: Path | None, speed: float | No
         summary["presence_changes"] = {"true": m["true_changes"], "detected": m["detected_changes"],
                                        "missed": m["missed_changes"], "max_delay_s": m["max_delay_s"]}
     err = np.empty(0)
+    est = np.empty((0, 2))
     if truth is not None and gateway.estimator.transform is not None and positions:
         est = np.array([(np.nan, np.nan) if positions[s][0] is None else positions[s] for s in seqs], dtype=np.float64)
         ok = np.isfinite(est).all(axis=1) & np.isfinite(truth[idx]).all(axis=1)
@@ -158,8 +182,42 @@ async def replay_recording(path: Path, model_dir: Path | None, speed: float | No
         summary["mae_m"] = round(float(np.mean(err)), 4)
         summary["ce90_m"] = round(float(np.percentile(err, 90)), 4)
         summary["n"] = int(len(err))
+    if truth_people is not None and len(seqs):
+        summary["people"] = _people_summary(truth_people[idx], [counted[s] for s in seqs], est,
+                                            None if truth is None else truth[idx], mesh.frame_rate_hz)
     del times
     return summary
+
+
+def _people_summary(truth_people: np.ndarray, counted: list[tuple[int | None, float]], est: np.ndarray,
+                    truth_xy: np.ndarray | None, rate_hz: float) -> dict:
+    """The count against the recording's `people` (docs/people.md): seconds right per true count,
+    delays, the two-people seconds with a confident position, and the MAE where one person, the
+    labelled one, was in (and how many of those frames had a position)."""
+    from pcc.runtime.people import count_metrics, crowd_metrics
+
+    said = np.array([-1 if p is None else p for p, _ in counted])
+    quality = np.array([q for _, q in counted])
+    m = count_metrics(truth_people, said, rate_hz=rate_hz)
+    delays = [d for d in m["delays_s"] if d is not None]
+    out = {"seconds_right": {str(k): None if v["right"] is None else round(v["right"], 4) for k, v in m["per_count"].items()},
+           "seconds": {str(k): v["seconds"] for k, v in m["per_count"].items()},
+           "changes": m["changes"], "missed": m["missed_changes"],
+           "delay_median_s": round(float(np.median(delays)), 3) if delays else None,
+           "delay_max_s": round(float(max(delays)), 3) if delays else None,
+           "unknown_share": round(float(np.mean(said < 0)), 4)}
+    has_xy = np.isfinite(est).all(axis=1) if len(est) else np.zeros(len(said), bool)
+    out.update({k: v if v is None or isinstance(v, int) else round(v, 4)
+                for k, v in crowd_metrics(truth_people, has_xy, quality, rate_hz=rate_hz).items()})
+    if truth_xy is not None and len(est):
+        one = (np.asarray(truth_people) == 1) & np.isfinite(truth_xy).all(axis=1)
+        ok = one & has_xy
+        if one.any():
+            out["one_coverage"] = round(float(ok.sum() / one.sum()), 4)
+        if ok.any():
+            e = np.linalg.norm(est[ok] - truth_xy[ok], axis=1)
+            out["mae_one_m"], out["ce90_one_m"], out["n_one"] = round(float(e.mean()), 4), round(float(np.percentile(e, 90)), 4), int(ok.sum())
+    return out
 
 
 def _needs_fp_index(model_dir: Path) -> bool:

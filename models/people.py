@@ -9,10 +9,10 @@ room, the chart's input, exactly as the gateway computes it (`PeopleCounter`).
 
 The simulated training set (`simulate_training_set`): one recording per session (seeded days in
 the office, none of the bench's), the labelled walker and one or two others coming and going, so
-that windows hold one, two and three people. Every walker is P0's gait with a body drawn around
-P0's (`body_variant`: radius and height, reflectivity), and every window's residual is scaled by a
-drawn gain (`gain_sigma`): the classifier is to learn the residual's shape, not how strong one
-particular body's echo is. P1 and P2, on whom the bench tests, are never simulated here.
+that windows hold one, two and three people. Every walker is P0 with a body and a pace drawn
+around P0's (`body_variant`: radius, height, reflectivity, speed), and every window's residual is
+scaled by a drawn gain (`gain_sigma`): the classifier is to learn the residual's shape, not how
+strong one particular body's echo is. P1 and P2, on whom the bench tests, are never simulated here.
 
 The classifier is a logistic regression (torch, full batch, L-BFGS with an L2 penalty): with
 1261 features and a few tens of thousands of windows a bigger model had nothing to add on held-out
@@ -71,14 +71,19 @@ def default_sets(n_sessions: int = 12, minutes: float = 5.0, first_session: int 
 
 
 def body_variant(person, rng: np.random.Generator):
-    """`person` with a body drawn around its own: radius and height scaled by 0.75-1.25 and
-    0.9-1.1, reflectivity by 0.6-1.4 (P1 and P2 lie in this range; their gaits are not drawn)."""
+    """`person` with a body and a pace drawn around its own: radius scaled by 0.7-1.35, height by
+    0.85-1.15, reflectivity by 0.5-1.8, walking speed by 0.8-1.25 (stride with its square root).
+    Wider than the cast (P1 and P2 lie inside, not at its corners): the classifier must not learn
+    one body's echo, which it did with narrower draws (docs/people.md "What was tried")."""
     body = person.body.model_copy(update={
-        "radius_m": person.body.radius_m * rng.uniform(0.75, 1.25),
-        "height_m": person.body.height_m * rng.uniform(0.9, 1.1),
-        "rcs_m2": person.body.rcs_m2 * rng.uniform(0.6, 1.4),
+        "radius_m": person.body.radius_m * rng.uniform(0.7, 1.35),
+        "height_m": min(2.2, person.body.height_m * rng.uniform(0.85, 1.15)),
+        "rcs_m2": person.body.rcs_m2 * rng.uniform(0.5, 1.8),
     })
-    return person.model_copy(update={"body": body, "name": f"{person.name}~"})
+    pace = rng.uniform(0.8, 1.25)
+    gait = person.gait.model_copy(update={"preferred_speed_mps": person.gait.preferred_speed_mps * pace,
+                                          "stride_length_m": person.gait.stride_length_m * np.sqrt(pace)})
+    return person.model_copy(update={"body": body, "gait": gait, "name": f"{person.name}~"})
 
 
 def residuals(cir: np.ndarray, fp_index: np.ndarray, background: np.ndarray, first_path_tap: int,

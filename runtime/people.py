@@ -274,6 +274,28 @@ def count_metrics(truth: np.ndarray, predicted: np.ndarray, rate_hz: float = SUP
             "missed_changes": int(sum(d is None for d in delays))}
 
 
+#: a position "published as confident": coordinates, and at least this quality (most links fresh)
+CONFIDENT_QUALITY = 0.5
+
+
+def crowd_metrics(truth_people: np.ndarray, has_xy: np.ndarray, quality: np.ndarray,
+                  rate_hz: float = SUPERFRAME_RATE_HZ, warmup_s: float = 1.0) -> dict:
+    """Of the seconds with two or more people in (by majority), the share in which some position
+    was published as confident (coordinates and quality >= CONFIDENT_QUALITY), and the share in
+    which most were: the "no confident wrong position" figure (issue 30: at most 5 %)."""
+    skip = int(round(warmup_s * rate_hz))
+    per_s = int(round(rate_hz))
+    truth = np.minimum(np.asarray(truth_people, np.int64)[skip:], TWO_OR_MORE)
+    confident = (np.asarray(has_xy, bool) & (np.asarray(quality, float) >= CONFIDENT_QUALITY))[skip:]
+    n_s = len(truth) // per_s
+    t_sec = np.array([np.bincount(b, minlength=3).argmax() for b in truth[: n_s * per_s].reshape(n_s, per_s)])
+    c_sec = confident[: n_s * per_s].reshape(n_s, per_s)
+    two = t_sec == TWO_OR_MORE
+    return {"seconds_two": int(two.sum()),
+            "confident_any": float(c_sec[two].any(axis=1).mean()) if two.any() else None,
+            "confident_most": float((c_sec[two].mean(axis=1) > 0.5).mean()) if two.any() else None}
+
+
 def links_match(model: CountModel, links: Sequence[str]) -> bool:
     """The count model reads exactly these links in this order (the chart's input)."""
     return tuple(links) == model.links

@@ -87,8 +87,9 @@ class Proc:
 
 
 def start_emulator(*, person: str = "P1", seed: int = 0, truth_out: Path | None = None,
-                   faults: list[str] | None = None) -> tuple[Proc, list[str]]:
-    args = ["emulate", "--port-base", "0", "--person", person, "--seed", str(seed)]
+                   faults: list[str] | None = None, extra: list[str] | None = None) -> tuple[Proc, list[str]]:
+    """`extra`: more `pcc emulate` options (`--session`, `--others`, ...)."""
+    args = ["emulate", "--port-base", "0", "--person", person, "--seed", str(seed), *(extra or [])]
     for fault in faults or []:
         args += ["--fault", fault]
     if truth_out is not None:
