@@ -6,7 +6,8 @@ coming and going (0, 1 and 2 in the room over time), in sessions (days) none of 
 Each recording starts with 10 s of its session's empty room, measured as an installer would
 (`--empty-room-s 10`: POST /occupancy/background), then 5 minutes of one labelled walker (absent 35 %
 of the time) and another (absent 50 %), each with a mean absence of 30 s. Sessions 6 and 7 have
-a door that swings by itself.
+a door that swings by itself; the installer has declared where it swings (`presence_ignore_areas_m`,
+which presence and the count leave out).
 
 1. The count alone (`pcc.runtime.people.count_people` on the residual against the measured empty
    room, the truth's presence), with the entry threshold swept: what the classifier can do.
@@ -29,9 +30,10 @@ import pytest
 from pcc.dataset import read_recording
 from pcc.gateway.replay_cli import replay_recording
 from pcc.gateway.service.gateway import SHIPPED_MODEL_DIR, find_default_model
-from pcc.models.people import residuals
+from pcc.models.people import door_taps, residuals
 from pcc.runtime.background import align_reports, empty_room_background
 from pcc.runtime.people import CountModel, PeopleSettings, count_metrics, count_people
+from pcc.simulator import load_scenario
 from tests.support.people import crowd_recording
 from tests.support.require import require
 
@@ -43,6 +45,8 @@ CASES = [("P1", "P2", 4, 61), ("P2", "P1", 5, 62), ("P1", "P2", 6, 63), ("P2", "
 ALONE = [("P1", 4, 71), ("P2", 5, 72)]  # one person, no others
 MINUTES = 5.0
 EMPTY_S = 10.0
+#: the installer declares where the door swings (`presence_ignore_areas_m`), as in bench/test_presence.py
+DOOR_AREA = [load_scenario("office").door.swept_area()]
 
 
 @pytest.fixture(scope="module")
@@ -84,11 +88,11 @@ def test_count_alone_on_unseen_sessions_and_people(recordings, model_dir):
     print("| --- | --- | --- | --- |")
     rows = {}
     for p_enter in (0.3, 0.5, 0.7, 0.9):
-        settings = PeopleSettings(enter_probability=p_enter, exit_probability=min(0.3, p_enter * 0.6))
+        settings = PeopleSettings(enter_probability=p_enter, exit_probability=min(0.3, p_enter * 0.6))  # holds: the defaults
         right = {1: [0, 0], 2: [0, 0]}
         delays = []
         for residual, people in data.values():
-            said, _ = count_people(residual, people > 0, model, settings)
+            said, _ = count_people(residual, people > 0, model, settings, ignored=door_taps())
             m = count_metrics(people, said)
             for k in (1, 2):
                 pc = m["per_count"][k]
@@ -104,7 +108,7 @@ def test_count_alone_on_unseen_sessions_and_people(recordings, model_dir):
 
 
 def _replay(path: Path, model: Path, **kw) -> dict:
-    return asyncio.run(replay_recording(path, model, None, empty_room_s=EMPTY_S, **kw))
+    return asyncio.run(replay_recording(path, model, None, empty_room_s=EMPTY_S, ignore_areas_m=DOOR_AREA, **kw))
 
 
 def test_count_through_the_gateway(recordings, model_dir):

@@ -42,10 +42,12 @@ def _speed(value: str) -> float | None:
 async def replay_recording(path: Path, model_dir: Path | None, speed: float | None, *, quiet: bool = True,
                            smoothing: bool = False, limit_frames: int | None = None,
                            empty_room_s: float | None = None, people_counting: bool = True,
-                           zones: Sequence[dict] = (), events: list | None = None) -> dict:
+                           zones: Sequence[dict] = (), events: list | None = None,
+                           ignore_areas_m: list | None = None) -> dict:
     """The replay (module docstring). `zones`: zones ({"name", "polygon", "margin_m", "dwell_s"})
     stored before the first frame; `events`: a list that receives every position, occupancy and
-    zone event of the bus, in order (tests and benches read the messages themselves)."""
+    zone event of the bus, in order (tests and benches read the messages themselves);
+    `ignore_areas_m`: the `presence_ignore_areas_m` setting (where something moves by itself)."""
     from pcc.dataset import read_meta, read_recording
     from pcc.gateway.acquisition.recorder import recording_diag
     from pcc.gateway.acquisition.recording_source import RecordingSource
@@ -73,7 +75,8 @@ async def replay_recording(path: Path, model_dir: Path | None, speed: float | No
 
     with tempfile.TemporaryDirectory(prefix="pcc-replay-") as tmp:
         settings = ServeSettings(data_dir=Path(tmp), model_dir=Path(model_dir), position_log=False, smoothing=smoothing,
-                                 ws_queue_size=100_000, health_interval_s=1.0, people_counting=people_counting)
+                                 ws_queue_size=100_000, health_interval_s=1.0, people_counting=people_counting,
+                                 presence_ignore_areas_m=ignore_areas_m)
         store = await asyncio.to_thread(Store, f"sqlite:///{tmp}/replay.db")
         for zone in zones:
             await asyncio.to_thread(store.add_zone, **zone)

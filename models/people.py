@@ -35,7 +35,7 @@ from pcc.constants import LINKS, WINDOW_TAPS
 from pcc.runtime.background import align_reports, empty_room_background, residual_magnitude
 from pcc.runtime.people import TWO_OR_MORE, CountModel, window_features, window_means
 
-WINDOW_FRAMES = 40  # 1 s at 40 Hz
+WINDOW_FRAMES = 20  # 0.5 s at 40 Hz (1 s reported changes 0.2 s later and was wrong in more seconds: docs/people.md)
 STEP_FRAMES = 10  # a training window every 0.25 s
 EMPTY_ROOM_S = 10.0  # the empty room measured as an installer would (POST /occupancy/background)
 
@@ -62,6 +62,9 @@ class PeopleTrainConfig:
     l2: float = 1e-3  # penalty on the mean log-loss
     seed: int = 0
     jobs: int = 1
+    #: this share of the windows is seen with the door's taps left out, as the gateway leaves out
+    #: what the installer declared moves by itself (`CountModel.ignoring`)
+    ignored_share: float = 0.5
 
 
 def default_sets(n_sessions: int = 12, minutes: float = 5.0, first_session: int = 10) -> list[TrainingSet]:
@@ -151,24 +154,52 @@ def fit_logistic(x: np.ndarray, y: np.ndarray, *, l2: float, seed: int = 0, max_
     return w.detach().numpy().astype(np.float64), float(b.detach())
 
 
+def door_taps(scenario: str = "office") -> np.ndarray | None:
+    """(L, T) bool: the taps the scenario's door reaches as it swings (what an installer declares in
+    `presence_ignore_areas_m`; pcc.runtime.presence.area_taps), None without a door."""
+    from shapely.geometry import Polygon
+
+    from pcc.runtime.presence import area_taps
+    from pcc.simulator import load_scenario
+
+    scen = load_scenario(scenario)
+    if scen.door is None:
+        return None
+    node = {n.id: (n.x, n.y, n.z) for n in scen.node_infos}
+    ends = [(node[int(a)], node[int(b)]) for a, b in (link.split("-") for link in scen.links)]
+    return area_taps([Polygon(scen.door.swept_area())], ends, n_taps=WINDOW_TAPS, first_path_tap=scen.radio.first_path_tap)
+
+
 def train_count_model(windows: Sequence[tuple[np.ndarray, np.ndarray]], cfg: PeopleTrainConfig,
-                      links: Sequence[str] = LINKS, n_taps: int = WINDOW_TAPS) -> CountModel:
+                      links: Sequence[str] = LINKS, n_taps: int = WINDOW_TAPS,
+                      ignored: np.ndarray | None = None) -> CountModel:
     """Windows (means, labels) of several sessions -> the count model (each window drawn
-    `gain_draws` times with its own gain)."""
+    `gain_draws` times with its own gain; a share `ignored_share` of them with the taps `ignored`
+    left out, their features at the mean, as `CountModel.ignoring` leaves them out)."""
     rng = np.random.default_rng([cfg.seed, 0x6A1])
-    feats, labels = [], []
+    feats, labels, masked = [], [], []
+    use_mask = ignored is not None and np.any(ignored) and cfg.ignored_share > 0
     for means, label in windows:
         for _ in range(cfg.gain_draws):
             gain = np.exp(rng.normal(0.0, cfg.gain_sigma, (len(means), 1, 1))) if cfg.gain_sigma > 0 else 1.0
-            feats.append(window_features(means * gain))
+            pick = rng.uniform(size=len(means)) < cfg.ignored_share if use_mask else np.zeros(len(means), bool)
+            f = window_features(means * gain)
+            if pick.any():
+                f[pick] = window_features(means[pick] * (gain[pick] if np.ndim(gain) else gain), ignored)
+            feats.append(f)
+            masked.append(pick)
             labels.append(label == TWO_OR_MORE)
-    x, y = np.concatenate(feats), np.concatenate(labels).astype(np.float32)
-    mean, scale = x.mean(axis=0), x.std(axis=0) + 1e-3
+    x, y, pick = np.concatenate(feats), np.concatenate(labels).astype(np.float32), np.concatenate(masked)
+    mean, scale = x[~pick].mean(axis=0), x[~pick].std(axis=0) + 1e-3
+    if pick.any():  # the left-out taps' features at the mean: no evidence, as in the gateway
+        cols = np.flatnonzero(np.concatenate([np.asarray(ignored, bool).reshape(-1), [False]]))
+        x[np.ix_(np.flatnonzero(pick), cols)] = mean[cols]
     w, b = fit_logistic((x - mean) / scale, y, l2=cfg.l2, seed=cfg.seed)
     n1, n2 = int((y == 0).sum() // cfg.gain_draws), int((y == 1).sum() // cfg.gain_draws)
     training = {"sets": [asdict(s) for s in cfg.sets], "window_frames": cfg.window_frames,
                 "step_frames": cfg.step_frames, "gain_sigma": cfg.gain_sigma, "gain_draws": cfg.gain_draws,
-                "l2": cfg.l2, "seed": cfg.seed, "windows_one": n1, "windows_two_or_more": n2,
+                "l2": cfg.l2, "seed": cfg.seed, "ignored_share": cfg.ignored_share if use_mask else 0.0,
+                "ignored_taps": int(np.sum(ignored)) if use_mask else 0, "windows_one": n1, "windows_two_or_more": n2,
                 "trained_t": time.time()}
     return CountModel(links=tuple(links), n_taps=int(n_taps), window_frames=cfg.window_frames, mean=mean, scale=scale,
                       weights=w, bias=b, training=training)
@@ -206,7 +237,7 @@ def main(out: Path, sessions: str, minutes: float, seed: int, jobs: int) -> None
     cfg = PeopleTrainConfig(sets=default_sets(len(ids), minutes, ids[0]), seed=seed, jobs=jobs)
     t0 = time.perf_counter()
     windows = list(iter_windows(cfg))
-    model = train_count_model(windows, cfg)
+    model = train_count_model(windows, cfg, ignored=door_taps())
     model.save(out)
     summary = {"out": str(out), "windows_one": model.training["windows_one"],
                "windows_two_or_more": model.training["windows_two_or_more"], "seconds": round(time.perf_counter() - t0, 1)}

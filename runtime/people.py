@@ -8,7 +8,7 @@ to know when that is so, and say "two or more" instead of a confident wrong posi
 
 What it reads: the chart's own input, each link's residual against the room's empty room in the
 complex domain, `|aligned - background|` (`pcc.runtime.background`), averaged over the last
-`window_frames` superframes (1 s). One body changes each link at the delays of its own echoes
+`window_frames` superframes (0.5 s). One body changes each link at the delays of its own echoes
 and of the paths it shadows; a second body, somewhere else, changes other delays on other links,
 so the residual's shape over links and taps is not one body's. A small classifier trained offline
 on simulated recordings labelled only by how many people were in the room (`pcc.models.people`;
@@ -31,6 +31,7 @@ without one (`residual` None) it is None, unknown, and the caller publishes as b
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from collections.abc import Sequence
@@ -53,13 +54,20 @@ class CountModelError(ValueError):
     """A count model file that cannot be used: missing, unreadable, or of another shape."""
 
 
-def window_features(window_mean: np.ndarray) -> np.ndarray:
+def window_features(window_mean: np.ndarray, ignored: np.ndarray | None = None) -> np.ndarray:
     """(..., L, T) mean residual magnitudes over a window -> (..., L * T + 1) float64 features:
-    the log shape with its mean over links and taps taken out, then the log level."""
+    the log shape with its mean over links and taps taken out, then the log level. `ignored`
+    (L, T) bool: taps left out of both means (their own features are then left out by the model)."""
     r = np.maximum(np.asarray(window_mean, np.float64), 0.0)
     shape = np.log1p(r / RESIDUAL_FLOOR)
-    shape -= shape.mean(axis=(-2, -1), keepdims=True)
-    level = np.log(r.mean(axis=(-2, -1)) + LEVEL_FLOOR)
+    if ignored is None or not np.any(ignored):
+        shape -= shape.mean(axis=(-2, -1), keepdims=True)
+        level = np.log(r.mean(axis=(-2, -1)) + LEVEL_FLOOR)
+    else:
+        kept = ~np.asarray(ignored, bool)
+        n = max(int(kept.sum()), 1)
+        shape -= ((shape * kept).sum(axis=(-2, -1)) / n)[..., None, None]
+        level = np.log((r * kept).sum(axis=(-2, -1)) / n + LEVEL_FLOOR)
     return np.concatenate([shape.reshape(*shape.shape[:-2], -1), level[..., None]], axis=-1)
 
 
@@ -84,6 +92,7 @@ class CountModel:
     weights: np.ndarray  # (F,)
     bias: float
     training: dict
+    ignored: np.ndarray | None = None  # (L, T) bool: taps left out (`ignoring`)
 
     def __post_init__(self) -> None:
         n = len(self.links) * self.n_taps + 1
@@ -100,8 +109,20 @@ class CountModel:
 
     def logit(self, window_mean: np.ndarray) -> np.ndarray | float:
         """(..., L, T) window means -> the classifier's log-odds of two or more."""
-        z = window_features(window_mean) @ self._w + self._b
+        z = window_features(window_mean, self.ignored) @ self._w + self._b
         return float(z) if np.ndim(z) == 0 else z
+
+    def ignoring(self, ignored: np.ndarray | None) -> CountModel:
+        """The model with the taps `ignored` (L, T) bool left out: their features count as the
+        training mean (what moves by itself there, a door, is not a second person; the presence
+        detector's declared and learnt taps, docs/presence.md)."""
+        if ignored is None or not np.any(ignored):
+            return self
+        ignored = np.asarray(ignored, bool)
+        if ignored.shape != (len(self.links), self.n_taps):
+            raise CountModelError(f"ignored taps must be ({len(self.links)}, {self.n_taps}), got {ignored.shape}")
+        keep = np.concatenate([~ignored.reshape(-1), [True]])
+        return dataclasses.replace(self, weights=np.where(keep, self.weights, 0.0), ignored=ignored)
 
     def probability(self, window_mean: np.ndarray) -> np.ndarray | float:
         z = np.clip(self.logit(window_mean), -50.0, 50.0)
@@ -135,10 +156,10 @@ class PeopleSettings:
     """The count's debouncing (docs/people.md): like presence's, two thresholds and two holds."""
 
     enter_probability: float = 0.5  # two or more once P(two or more) stays above this ...
-    enter_hold_s: float = 0.25  # ... this long
+    enter_hold_s: float = 0.1  # ... this long
     exit_probability: float = 0.3  # one again once it stays below this ...
-    exit_hold_s: float = 0.5  # ... this long
-    min_window_frames: int = 12  # after an entry, the count speaks once this many superframes are in its window
+    exit_hold_s: float = 0.2  # ... this long
+    min_window_frames: int = 10  # after an entry, the count speaks once this many superframes are in its window
 
 
 @dataclass(frozen=True)
@@ -146,6 +167,16 @@ class PeopleState:
     people: int | None  # 0, 1, 2 (two or more); None: unknown (no empty room of this room)
     score: float | None  # P(two or more) over `enter_probability`: above 1 is above it; None when not computed
     changed: bool  # this superframe changed `people`
+    probability: float | None = None  # P(two or more) itself (None when not computed)
+
+    @property
+    def one_person_confidence(self) -> float:
+        """How far a position of one person can be trusted as one person's: 1 - P(two or more)
+        while the count says one (1 when it was not computed). Multiplies the position's quality,
+        so a second body coming in lowers it before the count turns (docs/people.md)."""
+        if self.people != 1 or self.probability is None:
+            return 1.0
+        return 1.0 - self.probability
 
 
 class PeopleCounter:
@@ -155,8 +186,9 @@ class PeopleCounter:
     (None: none is known, the count is unknown); `present`: the presence detector's word."""
 
     def __init__(self, model: CountModel, settings: PeopleSettings | None = None, *,
-                 rate_hz: float = SUPERFRAME_RATE_HZ) -> None:
-        self.model = model
+                 rate_hz: float = SUPERFRAME_RATE_HZ, ignored: np.ndarray | None = None) -> None:
+        self.base_model = model
+        self.model = model.ignoring(ignored)
         self.settings = settings or PeopleSettings()
         self.rate_hz = float(rate_hz)
         shape = (len(model.links), model.n_taps)
@@ -169,6 +201,10 @@ class PeopleCounter:
         self.probability: float | None = None
         self._above_s = 0.0
         self._below_s = 0.0
+
+    def set_ignored(self, ignored: np.ndarray | None) -> None:
+        """Leave out these (L, T) taps from now on (`CountModel.ignoring`)."""
+        self.model = self.base_model.ignoring(ignored)
 
     def reset(self) -> None:
         """Forget the window (nobody there, or the residual changed meaning: a new empty room)."""
@@ -196,7 +232,8 @@ class PeopleCounter:
             if self._n >= self.settings.min_window_frames:
                 self.probability = float(self.model.probability(self._sum / self._n))
                 self._step(self.probability)
-        return PeopleState(self.people, self.score, self.people != was)
+        p = self.probability if self.people else None
+        return PeopleState(self.people, self.score, self.people != was, p)
 
     @property
     def score(self) -> float | None:
@@ -230,10 +267,11 @@ class PeopleCounter:
 
 
 def count_people(residual: np.ndarray, present: np.ndarray, model: CountModel, settings: PeopleSettings | None = None,
-                 *, rate_hz: float = SUPERFRAME_RATE_HZ, usable: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+                 *, rate_hz: float = SUPERFRAME_RATE_HZ, usable: np.ndarray | None = None,
+                 ignored: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Offline: the streaming counter over (N, L, T) residuals and (N,) presence -> (people (N,)
     int8, -1 for unknown; P(two or more) (N,), NaN where not computed)."""
-    counter = PeopleCounter(model, settings, rate_hz=rate_hz)
+    counter = PeopleCounter(model, settings, rate_hz=rate_hz, ignored=ignored)
     people = np.zeros(len(residual), np.int8)
     prob = np.full(len(residual), np.nan, np.float32)
     for i in range(len(residual)):

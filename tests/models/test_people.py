@@ -7,7 +7,13 @@ import numpy as np
 import pytest
 
 from pcc.constants import LINKS
-from pcc.models.people import PeopleTrainConfig, body_variant, fit_logistic, labelled_windows, train_count_model
+from pcc.models.people import (
+    PeopleTrainConfig,
+    body_variant,
+    fit_logistic,
+    labelled_windows,
+    train_count_model,
+)
 from pcc.runtime.people import (
     CountModel,
     CountModelError,

@@ -52,6 +52,7 @@ class PeopleStage:
     def __init__(self, model: CountModel | None, *, rate_hz: float, settings: PeopleSettings | None = None) -> None:
         self.counter = PeopleCounter(model, settings, rate_hz=rate_hz) if model is not None else None
         self._background_version: int | None = None
+        self._ignored: np.ndarray | None = None  # the presence detector's mask in use
 
     def residual(self, chart_model: LoadedModel, tensor: np.ndarray | None) -> np.ndarray | None:
         """(L, T) `|aligned - background|` from the chart's input, or None where it means nothing here."""
@@ -65,9 +66,13 @@ class PeopleStage:
         return tensor[0] * np.float32(chart_model.preprocessor.scale)
 
     def update(self, chart_model: LoadedModel, tensor: np.ndarray | None, present: bool,
-               usable: np.ndarray | None) -> PeopleState:
+               usable: np.ndarray | None, ignored: np.ndarray | None = None) -> PeopleState:
+        """`ignored` (L_mesh, T): the taps presence leaves out (a door that swings by itself: docs/presence.md)."""
         if self.counter is None:
             return UNKNOWN
+        if ignored is not self._ignored:  # a new mask (declared at start, or learnt at a re-learning)
+            self._ignored = ignored
+            self.counter.set_ignored(None if ignored is None else np.asarray(ignored)[chart_model.mesh_index])
         residual = self.residual(chart_model, tensor) if present else None
         if usable is not None:
             usable = usable[chart_model.mesh_index]  # the model's links, in its order

@@ -126,16 +126,19 @@ class SuperframePipeline:
         """The count from the chart's input; a change is published like presence's."""
         if self.people is None:
             return PeopleState(None, None, False)
-        people = self.people.update(model, tensor, presence.present, epoch.usable_mask)
+        people = self.people.update(model, tensor, presence.present, epoch.usable_mask,
+                                    ignored=self.room.detector.background.nuisance if self.presence_detection else None)
         if people.changed:
             self._occupancy_change_due = True
         return people
 
     @staticmethod
     def _with_people(position: Position, people: PeopleState) -> Position:
+        """The count on the position; one person's quality times 1 - P(two or more) (docs/people.md)."""
         if people.people is None and people.score is None:
             return position
-        return dataclasses.replace(position, people=people.people, people_score=people.score)
+        return dataclasses.replace(position, people=people.people, people_score=people.score,
+                                   quality=position.quality * people.one_person_confidence)
 
     def _chart(self, model: LoadedModel, epoch: Epoch, tensor: np.ndarray, t_start: float) -> np.ndarray:
         """The network on the epoch's input (`t_start`: when its preprocessing began)."""

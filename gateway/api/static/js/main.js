@@ -61,7 +61,7 @@ function onPosition(p) {
   if (Array.isArray(p.zones)) zones.onOccupied(p.zones);
   const present = p.present !== false && p.x !== null && p.y !== null;
   state.marker = { x: present ? p.x : null, y: present ? p.y : null, t: p.t, seq: p.seq, quality: p.quality,
-    present: p.present, calibrated: p.calibrated };
+    present: p.present, calibrated: p.calibrated, people: p.people };
   if (present) {
     state.trail.push({ x: p.x, y: p.y, tLocal: now });
     if (state.trail.length > TRAIL_MAX) state.trail.shift();
@@ -77,7 +77,11 @@ function readouts() {
   if (!p || p.seq === shownSeq) return;
   shownSeq = p.seq;
   const score = p.presence_score !== undefined && p.presence_score !== null ? ` (score ${Number(p.presence_score).toFixed(2)})` : "";
-  if (p.present === false) {
+  if (p.present !== false && p.people >= 2) {  // two or more: no one position is right (docs/people.md)
+    $("l-xy").textContent = "- (two or more people)";
+    $("l-presence").textContent = `two or more people${score}`;
+    $("readout").textContent = `two or more people  #${p.seq}`;
+  } else if (p.present === false) {
     $("l-xy").textContent = "-";
     $("l-presence").textContent = `nobody${score}`;
     $("readout").textContent = `nobody in the room  #${p.seq}`;

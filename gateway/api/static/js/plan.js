@@ -199,6 +199,7 @@ export class Plan {
     else if (s.history.active) text = null;
     else if (s.stale) text = `stale: no position for ${s.staleForS.toFixed(1)} s`;
     else if (s.marker && s.marker.present === false) text = "nobody in the room";
+    else if (s.marker && s.marker.people >= 2) text = "two or more people: no single position";
     if (!text) return;
     c.font = "bold 18px system-ui";
     const tw = c.measureText(text).width;
