@@ -128,6 +128,13 @@ def test_enter_exit_on_ws_sse_database_and_occupancy(server):
     occ = httpx.get(base + "/occupancy").json()
     assert (occ["present"], occ["zones"]) == (True, {str(zone["id"]): False})
     assert occ["t"] == pytest.approx(t0 + len(path) * 0.025)
+    assert occ["people"] is None and occ["people_score"] is None  # the fixture model is not counted
+    # two or more people (the pipeline holds the tracker): every zone's occupancy is unknown
+    server.gateway.zone_tracker.update(t0 + 2.0, None, held=True)
+    assert httpx.get(base + "/occupancy").json()["zones"] == {str(zone["id"]): None}
+    assert httpx.get(base + "/zones").json()[0]["occupied"] is None
+    server.gateway.zone_tracker.update(t0 + 2.025, None)
+    assert httpx.get(base + "/occupancy").json()["zones"] == {str(zone["id"]): False}
 
     metrics = {f.name: f for f in text_string_to_metric_families(httpx.get(base + "/metrics").text)}
     assert {s.labels["event"]: s.value for s in metrics["pcc_zone_events"].samples} == {"enter": 1.0, "exit": 1.0}

@@ -98,6 +98,24 @@ def test_exit_needs_margin_outside_for_the_dwell_time_and_no_position_counts_as_
     assert tracker.update(8.0, None) == ([], [])
 
 
+def test_two_or_more_people_hold_every_zone_then_the_rule_resumes():
+    desk = Zone.build(1, "desk", SQUARE, margin_m=0.3, dwell_s=0.5)
+    sofa = Zone.build(2, "sofa", [[6, 2], [8, 2], [8, 4], [6, 4]], margin_m=0.3, dwell_s=0.5)
+    tracker = ZoneTracker([desk, sofa])
+    _run(tracker, _steps(0.0, (3.0, 3.0), 1.0))
+    assert tracker.occupancy() == {1: True, 2: False}
+    # a run towards the sofa has begun when the second person comes in ...
+    _run(tracker, _steps(1.0, (7.0, 3.0), 0.3))
+    # ... then two people for 5 s: no event, no state changes, every zone unknown
+    held = [tracker.update(t, None, held=True) for t, _ in _steps(1.3, None, 5.0)]
+    assert all(h == (None, []) for h in held) and tracker.occupancy() == {1: None, 2: None}
+    # one person again, at the sofa: the run starts afresh there (the desk exits after its dwell)
+    events = _run(tracker, _steps(6.3, (7.0, 3.0), 0.45))
+    assert events == [] and tracker.occupancy() == {1: True, 2: False}
+    events = _run(tracker, _steps(6.75, (7.0, 3.0), 0.2))
+    assert sorted((e.zone, e.event) for e in events) == [(1, "exit"), (2, "enter")]
+
+
 def test_zero_margin_and_dwell_is_the_plain_polygon_test():
     tracker = ZoneTracker([Zone.build(1, "desk", SQUARE, margin_m=0.0, dwell_s=0.0)])
     path = [(0.0, (1.99, 3.0)), (0.025, (2.01, 3.0)), (0.05, (1.99, 3.0)), (0.075, (2.01, 3.0))]
