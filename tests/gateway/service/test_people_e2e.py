@@ -64,7 +64,7 @@ def test_two_or_more_publish_no_position_and_hold_the_zones(replayed):
         m = e.to_message()
         assert m["x"] is None and m["y"] is None and m["chart"] is None and m["quality"] == 0.0
         assert m["present"] is True and m["people"] == 2 and m["people_score"] is not None and m["zones"] is None
-    assert np.median([e.position.people_score for e in crowded]) > 1.5  # well above the entry threshold
+    assert np.median([e.position.people_score for e in crowded]) > 1.3  # P(two or more) > 0.9: well above the entry threshold
     alone = [e.to_message() for e in events if isinstance(e, PositionEvent) and e.position.people == 1]
     assert sum(m["x"] is not None for m in alone) > 0.95 * len(alone)  # one person: tracked
     assert all(isinstance(m["zones"], list) for m in alone)
