@@ -84,7 +84,7 @@ def test_count_alone_on_unseen_sessions_and_people(recordings, model_dir):
         tap = rec.meta.first_path_tap
         bg = empty_room_background(align_reports(rec.cir[:n0], rec.extras["fp_index"][:n0], tap))
         data[key] = (residuals(rec.cir[n0:], rec.extras["fp_index"][n0:], bg, tap), rec.people[n0:])
-    print("\n| enter probability | seconds right, 1 person | 2 people | delay median / max (s) |")
+    print("\n| enter probability | seconds right, 1 person | 2 people | 1 <-> 2 changes reported, median / max (s) |")
     print("| --- | --- | --- | --- |")
     rows = {}
     for p_enter in (0.3, 0.5, 0.7, 0.9):
@@ -99,7 +99,7 @@ def test_count_alone_on_unseen_sessions_and_people(recordings, model_dir):
                 if pc["seconds"]:
                     right[k][0] += pc["right"] * pc["seconds"]
                     right[k][1] += pc["seconds"]
-            delays += [d for d in m["delays_s"] if d is not None]
+            delays += [d for d, kind in zip(m["delays_s"], m["change_kinds"], strict=True) if d is not None and kind == "count"]
         rows[p_enter] = {k: right[k][0] / right[k][1] for k in (1, 2)}
         print(f"| {p_enter} | {_pct(rows[p_enter][1])} | {_pct(rows[p_enter][2])} | "
               f"{np.median(delays):.2f} / {max(delays):.2f} |")
@@ -112,20 +112,25 @@ def _replay(path: Path, model: Path, **kw) -> dict:
 
 
 def test_count_through_the_gateway(recordings, model_dir):
-    print("\n| labelled / other | session | count | 0 people | 1 | 2 | changes (missed) | delay median / max (s) | "
-          "2-people seconds with a confident position | MAE alone (m), count on / off | one-person frames with a position |")
+    print("\n| labelled / other | session | 0 people | 1 | 2 | changes (missed) | delay median / max (s) | "
+          "1 <-> 2: changes, delay median / max (s) | 2-people seconds with a confident position | "
+          "MAE alone (m), count on / off | one-person frames with a position |")
     print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
-    totals = {"right": {k: [0.0, 0] for k in "012"}, "delays": [], "missed": 0, "changes": 0, "two": [0.0, 0]}
+    totals = {"right": {k: [0.0, 0] for k in "012"}, "missed": 0, "changes": 0, "two": [0.0, 0], "count_changes": 0,
+              "count_delay_max": 0.0}
     maes = []
     for (person, other, session), path in recordings.items():
         on = _replay(path, model_dir)
         off = _replay(path, model_dir, people_counting=False)
         p, q = on["people"], off["people"]
         right = p["seconds_right"]
-        print(f"| {person} / {other or '-'} | {session} | on | {_pct(right['0'])} | {_pct(right['1'])} | "
+        print(f"| {person} / {other or '-'} | {session} | {_pct(right['0'])} | {_pct(right['1'])} | "
               f"{_pct(right['2'])} | {p['changes']} ({p['missed']}) | {p['delay_median_s']} / {p['delay_max_s']} | "
+              f"{p['count_changes']}, {p['count_delay_median_s']} / {p['count_delay_max_s']} | "
               f"{_pct(p['confident_any'])} (off: {_pct(q['confident_any'])}) | {p.get('mae_one_m')} / "
               f"{q.get('mae_one_m')} | {_pct(p.get('one_coverage'))} |")
+        totals["count_changes"] += p["count_changes"]
+        totals["count_delay_max"] = max(totals["count_delay_max"], p["count_delay_max_s"] or 0.0)
         for k in "012":
             if right[k] is not None:
                 totals["right"][k][0] += right[k] * p["seconds"][k]
@@ -145,7 +150,8 @@ def test_count_through_the_gateway(recordings, model_dir):
     mae_alone_off = float(np.mean([b for _, b in alone]))
     mae_mixed_on = float(np.average([a for a, _, _ in mixed], weights=[n for _, _, n in mixed]))
     print(f"all: seconds right 0: {_pct(right['0'])}, 1: {_pct(right['1'])}, 2: {_pct(right['2'])}; "
-          f"{totals['changes']} changes, {totals['missed']} missed; two-people seconds with a confident position "
+          f"{totals['changes']} changes, {totals['missed']} missed ({totals['count_changes']} between one and two, "
+          f"reported within {totals['count_delay_max']:.2f} s); two-people seconds with a confident position "
           f"{_pct(two)} of {totals['two'][1]} s; one person alone: MAE {mae_alone_on:.4f} m with the count, "
           f"{mae_alone_off:.4f} m without; where the labelled walker was alone in the mixed recordings: "
           f"{mae_mixed_on:.4f} m")

@@ -203,11 +203,15 @@ def _people_summary(truth_people: np.ndarray, counted: list[tuple[int | None, fl
     quality = np.array([q for _, q in counted])
     m = count_metrics(truth_people, said, rate_hz=rate_hz)
     delays = [d for d in m["delays_s"] if d is not None]
+    count_delays = [d for d, k in zip(m["delays_s"], m["change_kinds"], strict=True) if d is not None and k == "count"]
     out = {"seconds_right": {str(k): None if v["right"] is None else round(v["right"], 4) for k, v in m["per_count"].items()},
            "seconds": {str(k): v["seconds"] for k, v in m["per_count"].items()},
            "changes": m["changes"], "missed": m["missed_changes"],
            "delay_median_s": round(float(np.median(delays)), 3) if delays else None,
            "delay_max_s": round(float(max(delays)), 3) if delays else None,
+           "count_changes": sum(k == "count" for k in m["change_kinds"]),
+           "count_delay_median_s": round(float(np.median(count_delays)), 3) if count_delays else None,
+           "count_delay_max_s": round(float(max(count_delays)), 3) if count_delays else None,
            "unknown_share": round(float(np.mean(said < 0)), 4)}
     has_xy = np.isfinite(est).all(axis=1) if len(est) else np.zeros(len(said), bool)
     out.update({k: v if v is None or isinstance(v, int) else round(v, 4)

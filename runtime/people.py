@@ -304,12 +304,14 @@ def count_metrics(truth: np.ndarray, predicted: np.ndarray, rate_hz: float = SUP
     for i, start in enumerate(changes):
         hit = np.flatnonzero(predicted[start: bounds[i + 1]] == truth[start])
         delays.append(None if len(hit) == 0 else float(hit[0] / rate_hz))
+    # "count": between one and two or more (the count's own decision); "presence": to or from nobody
+    kinds = ["presence" if truth[c] == 0 or truth[c - 1] == 0 else "count" for c in changes]
     per_count = {}
     for k in range(TWO_OR_MORE + 1):
         sel = t_sec == k
         per_count[k] = {"seconds": int(sel.sum()), "right": float(np.mean(p_sec[sel] == k)) if sel.any() else None}
     return {"seconds": int(n_s), "per_count": per_count, "changes": int(len(changes)), "delays_s": delays,
-            "missed_changes": int(sum(d is None for d in delays))}
+            "change_kinds": kinds, "missed_changes": int(sum(d is None for d in delays))}
 
 
 #: a position "published as confident": coordinates, and at least this quality (most links fresh)
