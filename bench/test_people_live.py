@@ -8,7 +8,8 @@ comes and goes (`--absent-fraction 0.35 --others 1 --others-absent-fraction 0.5`
 room is empty for its first 31 s, then holds 0, 1 and 2 people, 25 / 45 / 30 % of the time, 17
 changes in five minutes). Once the gateway streams, the empty room is measured while it is still
 empty (`POST /occupancy/background`, 5 s); then the stream is read. Each position is matched to
-the truth row of its superframe (`t` within 12 ms); the figures are those of bench/test_people.py:
+the truth row of its superframe (`t` within 12 ms), and a superframe without one keeps the count
+the client last saw (and has no position); the figures are those of bench/test_people.py:
 seconds with the right count per true count, time to report each change, the two-people seconds
 with a confident position, and the MAE where the walker was alone (the model's own transform).
 """
@@ -87,16 +88,27 @@ def test_people_count_live_against_the_emulators_truth(tmp_path):
     idx, ok = match(positions, truth)
     pos = [p for p, good in zip(positions, ok, strict=True) if good]
     idx = idx[ok]
-    people_true = truth[idx, 3].astype(int)
-    said = np.array([-1 if p["people"] is None else p["people"] for p in pos])
-    has_xy = np.array([p["x"] is not None for p in pos])
-    quality = np.array([p["quality"] for p in pos])
+    # on the truth's own superframes, as a client sees them: a superframe whose position did not
+    # come (or matched no truth row) keeps the count of the one before, and has no position
+    span = np.arange(idx.min(), idx.max() + 1)
+    people_true = truth[span, 3].astype(int)
+    said = np.full(len(span), -1)
+    said[idx - span[0]] = [-1 if p["people"] is None else p["people"] for p in pos]
+    got = np.zeros(len(span), bool)
+    got[idx - span[0]] = True
+    said = said[np.maximum.accumulate(np.where(got, np.arange(len(span)), 0))]
+    has_xy = np.zeros(len(span), bool)
+    has_xy[idx - span[0]] = [p["x"] is not None for p in pos]
+    quality = np.zeros(len(span))
+    quality[idx - span[0]] = [p["quality"] for p in pos]
+    xy = np.full((len(span), 2), np.nan)
+    xy[idx - span[0]] = [[p["x"], p["y"]] if p["x"] is not None else [np.nan, np.nan] for p in pos]
     m = count_metrics(people_true, said)
     c = crowd_metrics(people_true, has_xy, quality)
-    one = (people_true == 1) & np.isfinite(truth[idx, 1]) & has_xy
-    xy = np.array([[p["x"], p["y"]] if p["x"] is not None else [np.nan, np.nan] for p in pos], dtype=float)
-    err = np.linalg.norm(xy[one] - truth[idx[one], 1:3], axis=1)
+    one = (people_true == 1) & np.isfinite(truth[span, 1]) & has_xy
+    err = np.linalg.norm(xy[one] - truth[span[one], 1:3], axis=1)
     delays = [d for d in m["delays_s"] if d is not None]
+    count_delays = [d for d, k in zip(m["delays_s"], m["change_kinds"], strict=True) if d is not None and k == "count"]
     result = {
         "stream_s": STREAM_S, "positions": len(positions), "matched": int(ok.sum()),
         "rate_hz": round(len(positions) / STREAM_S, 2),
@@ -105,9 +117,10 @@ def test_people_count_live_against_the_emulators_truth(tmp_path):
         "changes": m["changes"], "missed": m["missed_changes"],
         "delay_median_s": round(float(np.median(delays)), 3) if delays else None,
         "delay_max_s": round(float(max(delays)), 3) if delays else None,
+        "count_changes": len(count_delays), "count_delay_max_s": round(float(max(count_delays)), 3) if count_delays else None,
         **{k: (round(v, 4) if isinstance(v, float) else v) for k, v in c.items()},
         "mae_one_m": round(float(err.mean()), 4) if len(err) else None, "n_one": int(len(err)),
-        "one_coverage": round(float(one.sum() / max(1, ((people_true == 1) & np.isfinite(truth[idx, 1])).sum())), 4),
+        "one_coverage": round(float(one.sum() / max(1, ((people_true == 1) & np.isfinite(truth[span, 1])).sum())), 4),
         "occupancy_at_end": occupancy, "empty_while_captured": bool((captured_empty == 0).all()),
     }
     print("\nlive people count: " + json.dumps(result))
