@@ -1,7 +1,8 @@
 """The people count through the live gateway: `pcc emulate` with people coming and going -> `pcc serve`
 (the shipped chart and count model) -> the SSE position stream, scored against the emulator's truth.
 
-    pytest -m slow -s bench/test_people_live.py     (PCC_BENCH_PEOPLE_S seconds of stream, default 240)
+    pytest -m slow -s bench/test_people_live.py     (PCC_BENCH_PEOPLE_S seconds of stream, default 240;
+                                                     twice: with the count, and without it for the MAE beside it)
 
 The emulator runs session 5 (a day neither model saw) with P2 walking and one other (P1) who
 comes and goes (`--absent-fraction 0.35 --others 1 --others-absent-fraction 0.5`, seed 445: the
@@ -58,7 +59,9 @@ def match(positions: list[dict], truth: np.ndarray, max_dt_s: float = 0.012) -> 
 
 
 @pytest.mark.slow
-def test_people_count_live_against_the_emulators_truth(tmp_path):
+@pytest.mark.parametrize("counting", [True, False], ids=["count", "no-count"])
+def test_people_count_live_against_the_emulators_truth(tmp_path, counting):
+    """`no-count`: the same run with `PCC_PEOPLE_COUNTING=false`, today's gateway, for the MAE beside it."""
     model = find_default_model()
     require("shipped-model", model is not None and (SHIPPED_MODEL_DIR / "people.npz").is_file(),
             "models/pretrained/ with model.onnx and people.npz")
@@ -66,7 +69,8 @@ def test_people_count_live_against_the_emulators_truth(tmp_path):
     emu, urls = start_emulator(person="P2", seed=445, truth_out=truth_path, extra=EMULATE)
     gw = None
     try:
-        gw, base = start_gateway(urls, model, tmp_path / "data", token=TOKEN)
+        gw, base = start_gateway(urls, model, tmp_path / "data", token=TOKEN,
+                                 env={"PCC_PEOPLE_COUNTING": "true" if counting else "false"})
         wait_for_position(base, 90)
         r = httpx.post(base + "/occupancy/background", json={"seconds": 5},
                        headers={"Authorization": f"Bearer {TOKEN}"}, timeout=10)
@@ -123,9 +127,12 @@ def test_people_count_live_against_the_emulators_truth(tmp_path):
         "one_coverage": round(float(one.sum() / max(1, ((people_true == 1) & np.isfinite(truth[span, 1])).sum())), 4),
         "occupancy_at_end": occupancy, "empty_while_captured": bool((captured_empty == 0).all()),
     }
-    print("\nlive people count: " + json.dumps(result))
+    print(f"\nlive people count ({'count' if counting else 'no count'}): " + json.dumps(result))
     assert result["empty_while_captured"], "the empty room was captured while someone was in"
     assert result["matched"] >= 0.9 * len(positions) and result["rate_hz"] >= 30, result
+    if not counting:
+        assert result["seconds_right"][1] == 0.0 and result["confident_any"] > 0.9, result  # nothing counted
+        return
     right = result["seconds_right"]
     assert right[0] >= 0.95 and right[1] >= 0.95 and right[2] >= 0.95, result
     assert result["confident_any"] <= 0.05, result

@@ -168,3 +168,28 @@ def test_train_count_model_on_two_kinds_of_window():
     model = train_count_model(windows, PeopleTrainConfig(gain_draws=2, l2=1e-2))
     assert model.training["windows_one"] == 60 and model.training["windows_two_or_more"] == 60
     assert (model.probability(two) > 0.9).all() and (model.probability(one) < 0.1).all()
+
+
+def test_ignored_taps_are_no_evidence():
+    rng = np.random.default_rng(3)
+    weights = rng.normal(0, 0.05, N_FEATURES)
+    model = CountModel(links=tuple(LINKS), n_taps=T, window_frames=20, mean=np.zeros(N_FEATURES),
+                       scale=np.ones(N_FEATURES), weights=weights, bias=0.0, training={})
+    door = np.zeros((L, T), bool)
+    door[:, 40:52] = True  # what a door's swing reaches on every link
+    quiet = rng.uniform(0.0, 0.02, (L, T))
+    swinging = quiet.copy()
+    swinging[:, 40:52] += 0.5
+    assert abs(model.logit(swinging) - model.logit(quiet)) > 0.1  # seen: the door changes the answer
+    masked = model.ignoring(door)
+    assert masked.logit(swinging) == pytest.approx(masked.logit(quiet), abs=1e-9)  # left out: it does not
+    assert model.ignoring(None) is model and model.ignoring(np.zeros((L, T), bool)) is model
+    with pytest.raises(CountModelError, match="ignored taps must be"):
+        model.ignoring(np.ones((3, 3), bool))
+    counter = PeopleCounter(model, PeopleSettings(min_window_frames=1), ignored=door)
+    for _ in range(5):
+        counter.update(quiet.astype(np.float32), True)
+    p = counter.probability
+    for _ in range(25):
+        counter.update(swinging.astype(np.float32), True)
+    assert counter.probability == pytest.approx(p, abs=1e-6)

@@ -104,10 +104,11 @@ def start_emulator(*, person: str = "P1", seed: int = 0, truth_out: Path | None 
 
 
 def start_gateway(node_urls: list[str], model: Path, data_dir: Path, *, token: str | None = None,
-                  extra: list[str] | None = None) -> tuple[Proc, str]:
+                  extra: list[str] | None = None, env: dict[str, str] | None = None) -> tuple[Proc, str]:
+    """`env`: more environment for the gateway (`PCC_*` settings)."""
     args = ["serve", "--node-urls", ",".join(node_urls), "--model", str(model), "--port", "0",
             "--data-dir", str(data_dir), *(extra or [])]
-    p = Proc(args, PCC_API_TOKEN=token)
+    p = Proc(args, PCC_API_TOKEN=token, **(env or {}))
     try:
         m = _read_until(p.proc, p.stderr_lines, r"listening on (http://\S+)", 180)[0]
     except BaseException:
