@@ -136,6 +136,12 @@ class CaptureHealth(BaseModel):
     motion: float | None = Field(description="change between windows 2 s apart over the noise's, likewise")
 
 
+class PeopleHealth(BaseModel):
+    people: int | None = Field(description="0, 1, or 2 (two or more); null while unknown (no empty room of this room)")
+    probability: float | None = Field(description="the classifier's P(two or more) over the last second")
+    counting: bool = Field(description="a count model is loaded")
+
+
 class OccupancyHealth(BaseModel):
     present: bool | None = Field(description="null while the detector does not know (no empty room known and the "
                                              "room not moving, or its first 0.3 s)")
@@ -157,6 +163,7 @@ class OccupancyHealth(BaseModel):
                                              "presence_ignore_areas_m reach and those that changed at a re-learning")
     chart_background: ChartBackgroundHealth | None = Field(
         None, description="complex_residual models: the chart's empty room (docs/presence.md); null for other models")
+    people: PeopleHealth | None = Field(None, description="the people count (docs/people.md); null when switched off")
 
 
 class EnvironmentChange(BaseModel):

@@ -101,9 +101,11 @@ class Proc:
 
 
 def start_emulator(*, person: str = "P1", seed: int = 0, truth_out: Path | None = None,
-                   faults: list[str] | None = None, recording: Path | None = None) -> tuple[Proc, list[str]]:
-    """`recording`: play a register export (`pcc emulate --recording`) instead of simulating."""
-    args = ["emulate", "--port-base", "0", "--person", person, "--seed", str(seed)]
+                   faults: list[str] | None = None, recording: Path | None = None,
+                   extra: list[str] | None = None) -> tuple[Proc, list[str]]:
+    """`recording`: play a register export (`pcc emulate --recording`) instead of simulating;
+    `extra`: more `pcc emulate` options (`--session`, `--others`, ...)."""
+    args = ["emulate", "--port-base", "0", "--person", person, "--seed", str(seed), *(extra or [])]
     if recording is not None:
         args += ["--recording", str(recording)]
     for fault in faults or []:
@@ -120,9 +122,10 @@ def start_emulator(*, person: str = "P1", seed: int = 0, truth_out: Path | None 
 
 
 def start_gateway(node_urls: list[str], model: Path, data_dir: Path, *, token: str | None = None,
-                  extra: list[str] | None = None, env: dict | None = None,
+                  extra: list[str] | None = None, env: dict[str, str] | None = None,
                   nofile: int | None = None) -> tuple[Proc, str]:
-    """`pcc serve`; the URL it listens on (0.0.0.0 given as 127.0.0.1, where the clients go)."""
+    """`pcc serve`; the URL it listens on (0.0.0.0 given as 127.0.0.1, where the clients go).
+    `env`: more environment for the gateway (`PCC_*` settings)."""
     args = ["serve", "--node-urls", ",".join(node_urls), "--model", str(model), "--port", "0",
             "--data-dir", str(data_dir), *(extra or [])]
     p = Proc(args, nofile=nofile, PCC_API_TOKEN=token, **(env or {}))

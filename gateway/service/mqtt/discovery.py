@@ -6,6 +6,8 @@ mapping under `components` with its platform and a `unique_id`:
 
 * `occupancy` - binary_sensor (device_class occupancy) on `<prefix>/<id>/occupancy`: ON, OFF, or
   `None` (Home Assistant: unknown) while the presence detector does not know yet;
+* `people` - sensor on `<prefix>/<id>/people`: how many people are in the room, 0, 1 or 2 (two or
+  more); `None` (unknown) while the gateway has no empty room yet (docs/people.md);
 * `zone_<zone id>` - one binary_sensor per zone on `<prefix>/<id>/zone/<zone id>/occupancy`;
 * `x`, `y` - sensors in metres (device_class distance, no state_class: room coordinates have no
   meaningful long-term statistics) read from the position object with a value template; each is
@@ -71,6 +73,15 @@ def expire_after_s(position_rate_hz: float) -> int:
     return max(5, int(4.0 / position_rate_hz + 0.999))
 
 
+def people_component(uid: str, topics: Topics) -> dict:
+    """The people count beside the occupancy binary_sensor (2 means two or more)."""
+    return {
+        "platform": "sensor", "unique_id": f"{uid}_people", "object_id": f"{uid}_people", "name": "People",
+        "icon": "mdi:account-multiple", "state_class": "measurement", "suggested_display_precision": 0,
+        "state_topic": topics.people, "qos": 1,
+    }
+
+
 def discovery_payload(*, gateway_id: str, topics: Topics, zones: Sequence[ZoneRef], removed_zone_ids: Iterable[int] = (),
                       sw_version: str = __version__, device_name: str | None = None,
                       configuration_url: str | None = None, position_rate_hz: float = 2.0) -> dict:
@@ -83,6 +94,7 @@ def discovery_payload(*, gateway_id: str, topics: Topics, zones: Sequence[ZoneRe
             "payload_off": "OFF", "qos": 1,
         },
     }
+    components["people"] = people_component(uid, topics)
     position_sensor = {"platform": "sensor", "state_topic": topics.position, "qos": 0,
                        "expire_after": expire_after_s(position_rate_hz),
                        "availability": _without_coordinates_unavailable(topics), "availability_mode": "all"}

@@ -93,8 +93,14 @@ class Throttle:
 
 
 def _on_off(value: bool | None) -> str:
-    """ON, OFF, or `None`: not known (Home Assistant's MQTT binary_sensor shows unknown)."""
+    """ON, OFF, or `None`: not known (Home Assistant's MQTT binary_sensor shows unknown): the
+    presence detector still learning, or a zone while two or more people are in."""
     return "None" if value is None else ("ON" if value else "OFF")
+
+
+def _count(people: int | None) -> str:
+    """The people count as a retained payload; None (no empty room known yet) is Home Assistant's `None`."""
+    return "None" if people is None else str(int(people))
 
 
 @dataclass
@@ -127,8 +133,10 @@ class Outbox:
         self._diagnostics_states: tuple | None = None
         self._diagnostics_t = -math.inf
         self.diagnostics_interval_s = float(diagnostics_interval_s)
+        self._people: int | None = None
+        self._people_counted = False  # a count came since start (before one does, the topic is left alone)
         self._zone_names: dict[int, str] = {}
-        self._zone_occupied: dict[int, bool] = {}
+        self._zone_occupied: dict[int, bool | None] = {}
         self._removed_zones: set[int] = set()
         self._dirty: OrderedDict[str, str] = OrderedDict()  # retained topic -> latest payload not yet sent
         self._queue: deque[Outgoing] = deque()
@@ -156,15 +164,17 @@ class Outbox:
             self._on_zone_event(event)
         elif isinstance(event, OccupancyEvent):
             self._set_present(event.present)
+            self._set_people(event.people)
         elif isinstance(event, HealthEvent):
             self._on_health(event)
 
     def _on_position(self, event: PositionEvent) -> None:
         position = event.position
         self._set_present(position.present)
-        inside = set(event.zones)  # the debounced state: repairs a zone event the bus dropped
+        self._set_people(position.people)
+        inside = None if event.zones is None else set(event.zones)  # the debounced state: repairs a dropped zone event
         for zone_id in self._zone_names:
-            self._set_zone(zone_id, zone_id in inside)
+            self._set_zone(zone_id, None if inside is None else zone_id in inside)
         if not math.isfinite(position.t) or not self.throttle.due(position.t):
             self.stats.positions_throttled += 1
             return
@@ -204,14 +214,20 @@ class Outbox:
             return _on_off(None)
         return _on_off(self._zone_occupied.get(zone_id, False))
 
-    def _set_zone(self, zone_id: int, occupied: bool) -> None:
+    def _set_people(self, people: int | None) -> None:
+        if people != self._people:
+            self._people = people
+            self._people_counted = True
+            self._dirty[self.topics.people] = _count(people)
+
+    def _set_zone(self, zone_id: int, occupied: bool | None) -> None:
         if zone_id not in self._zone_names:
             return
         if self._zone_occupied.get(zone_id) != occupied:
             self._zone_occupied[zone_id] = occupied
             self._dirty[self.topics.zone_occupancy(zone_id)] = self._zone_payload(zone_id)
 
-    def set_zones(self, zones: Sequence[ZoneRef], occupied: dict[int, bool] | None = None) -> None:
+    def set_zones(self, zones: Sequence[ZoneRef], occupied: dict[int, bool | None] | None = None) -> None:
         """The zones now defined (after an API change): new ones get a retained state, removed
         ones have theirs cleared, and discovery is sent again."""
         occupied = occupied or {}
@@ -225,7 +241,8 @@ class Outbox:
         changed = new != self._zone_names
         self._zone_names = new
         for zone_id in new:
-            state = bool(occupied.get(zone_id, self._zone_occupied.get(zone_id, False)))
+            state = occupied.get(zone_id, self._zone_occupied.get(zone_id, False))
+            state = None if state is None else bool(state)
             if zone_id not in self._zone_occupied or self._zone_occupied[zone_id] != state:
                 self._zone_occupied[zone_id] = state
                 self._dirty[self.topics.zone_occupancy(zone_id)] = self._zone_payload(zone_id)
@@ -251,6 +268,8 @@ class Outbox:
         out = []
         if self._present_said:
             out.append(Outgoing(self.topics.occupancy, _on_off(self._present), QOS_STATE, True))
+        if self._people_counted:
+            out.append(Outgoing(self.topics.people, _count(self._people), QOS_STATE, True))
         for zone_id in sorted(self._zone_names):
             out.append(Outgoing(self.topics.zone_occupancy(zone_id), self._zone_payload(zone_id), QOS_STATE, True))
         if self._diagnostics is not None:
@@ -339,7 +358,7 @@ class MqttPublisher:
             self.bus.unsubscribe(self._subscription)
             self._subscription = None
 
-    def set_zones(self, zones: Sequence[ZoneRef], occupied: dict[int, bool] | None = None) -> None:
+    def set_zones(self, zones: Sequence[ZoneRef], occupied: dict[int, bool | None] | None = None) -> None:
         """Call on the loop after zones changed; discovery and retained states follow."""
         self.outbox.set_zones(zones, occupied)
         self._wake.set()

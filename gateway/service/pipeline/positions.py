@@ -15,7 +15,9 @@ Quality, in [0, 1], is the product of
 * a plausibility factor from the speed implied by the raw position's displacement over the last
   `speed_baseline_s` (0.5 s; frame to frame, the chart's own noise of a few decimetres would look
   like 10 m/s): 1 up to `max_speed_mps` (people do not run through offices), then decaying as
-  exp(-excess/vmax). Skipped until 0.2 s of history exist.
+  exp(-excess/vmax). Skipped until 0.2 s of history exist;
+* and, in the superframe pipeline, 1 - P(two or more people) while the count says one
+  (`pcc.runtime.people.PeopleState.one_person_confidence`, docs/people.md).
 """
 
 from __future__ import annotations
@@ -126,8 +128,9 @@ class PositionEstimator:
 
     def absent(self, *, seq: int, t: float, n_fresh: int, degraded: bool, t_report_mono: float, t_done_mono: float,
                t_emit_mono: float, presence_score: float | None, present: bool | None = False) -> Position:
-        """Nobody in the room (`present` False), or not known whether anyone is (None): no
-        position, and the next one starts the filter afresh."""
+        """Nobody in the room (`present` False), not known whether anyone is (None), or (`present`
+        True) two or more people, whom no one position describes (docs/people.md): no position,
+        and the next one starts the filter afresh."""
         self._reset_pending = True
         return Position(seq=int(seq), t=float(t), x=None, y=None, u=math.nan, v=math.nan,
                         calibrated=self._transform is not None, n_links=int(n_fresh), quality=0.0, degraded=bool(degraded),
