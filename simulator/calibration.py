@@ -11,6 +11,11 @@ the leading-edge detector (where the peak sits after a blocked first path); and 
 (correlation between neighbouring taps, heavy tails), from the captures' taps 100-700, which lie
 before the first path and hold only noise.
 
+The tail and liveliness statistics (`tail_stats`, `spur_stats`) answer how far the multipath
+reaches above the noise, how fast it decays, how spread it is, and how much an empty room's
+windows move from frame to frame: one code for the captures and the simulator, each link (or
+capture) on its own, with the noise's share taken out (its level from STD_NOISE).
+
     python -m pcc.simulator.calibration            # prints the tables that simulator/README.md quotes
     python -m pcc.simulator.calibration fit-pulse  # refits the pulse components (slow; prints TOML)
 """
@@ -36,6 +41,13 @@ NOISE_TAPS = (100, 700)
 SHAPE_OFFSETS = np.arange(-3, 11)
 TAIL_FIT_TAPS = (6, 40)
 TAIL_LEVEL_TAPS = (20, 60)
+#: rms noise magnitude per STD_NOISE unit (the captures' noise region: 2.05-2.16 on line of sight)
+NOISE_RMS_PER_STD_NOISE = 2.03
+#: the tail reaches as far as its 5-tap mean power stays this far above the noise (dB), from +10 taps
+REACH_OVER_NOISE_DB = 3.0
+TAIL_OVER_NOISE_TAPS = (20, 80)
+#: a strong tap: mean power at least this far above the noise (dB)
+STRONG_TAP_DB = 10.0
 
 
 @dataclass
@@ -78,6 +90,38 @@ class NoiseStats:
     mean_over_rms: float
     beyond_3rms: float
     neighbour_corr: float
+
+
+@dataclass
+class TailStats:
+    """One link's (or capture's) multipath tail and frame-to-frame variation, noise taken out.
+
+    reach_ns: excess delay (taps ~ ns after floor(FP_INDEX/64)) where the tail's 5-tap mean power
+    first falls below REACH_OVER_NOISE_DB over the noise, from +10 on (the window's end if never);
+    over_noise_db: mean power over taps +20..+80 against the noise; decay_db_per_ns: the slope
+    of `los_stats` (taps +6..+40); delay_spread_ns: rms delay spread of the noise-subtracted mean
+    power profile (taps from -2 on whose power is 3 dB over the noise); strong_tap_cv: median over
+    the strong taps (>= STRONG_TAP_DB over the noise) of std / mean of the magnitude over frames,
+    the noise's variance (half its power) taken out; peak_cv: the same for the window's peak."""
+
+    n: int
+    reach_ns: float
+    over_noise_db: float
+    decay_db_per_ns: float
+    delay_spread_ns: float
+    strong_taps: int
+    strong_tap_cv: float
+    peak_cv: float
+
+
+@dataclass
+class SpurStats:
+    """The noise region's fixed spurs: mean power on the accumulator taps 63 k (every 63rd tap)
+    over the median tap's, and the share of taps beyond 3 x rms that fall on taps which exceed
+    it again and again (in at least 3 % of the frames): fixed spurs, not independent impulses."""
+
+    comb_over_noise_db: float
+    repeat_share: float
 
 
 def load_real(folder: Path = REAL_DIR, files: tuple[str, ...] = LOS_FILES, first_path_tap: int = 5) -> Windows:
@@ -159,7 +203,7 @@ def simulated_blocked(scenario: Scenario | str = "office", frames: int = 300, se
 def simulated_noise(scenario: Scenario | str = "office", frames: int = 200, seed: int = 0) -> np.ndarray:
     """Magnitudes of the simulator's receiver noise over as many taps as the real noise region."""
     sim = _sim(scenario, seed, None)
-    return np.abs(sim.noise_samples(frames, NOISE_TAPS[1] - NOISE_TAPS[0]))
+    return np.abs(sim.noise_samples(frames, NOISE_TAPS))
 
 
 def noise_stats(mag: np.ndarray) -> NoiseStats:
@@ -170,9 +214,10 @@ def noise_stats(mag: np.ndarray) -> NoiseStats:
                       float(corr.mean()))
 
 
-def level_by_distance(scenario: Scenario | str = "office", frames: int = 100, seed: int = 0) -> dict[str, float]:
-    """Mean line-of-sight peak (empty room) per link of the simulator, each link's fixed hardware
-    offset divided out (the captures are one pair of radios), and the link lengths."""
+def level_by_distance(scenario: Scenario | str = "office", frames: int = 100, seed: int = 0) -> dict[str, tuple[float, float]]:
+    """Median line-of-sight peak (empty room) of each link of the simulator and its length:
+    {link: (length m, peak)}. The links' hardware offsets act before the level control, which
+    takes them out as the chip's does (the captures are one pair of radios at four distances)."""
     from pcc.simulator.config import parse_link
 
     sim = _sim(scenario, seed, None)
@@ -181,9 +226,62 @@ def level_by_distance(scenario: Scenario | str = "office", frames: int = 100, se
     out = {}
     for li, link in enumerate(sim.links):
         tx, rx = (sim.scenario.node(i) for i in parse_link(link))
-        peak_li = np.nanmean(peak[:, li]) / 10 ** (sim.gain_offset_db[li] / 20)
-        out[link] = (float(np.hypot(tx.x - rx.x, tx.y - rx.y)), float(peak_li))
+        out[link] = (float(np.hypot(tx.x - rx.x, tx.y - rx.y)), float(np.nanmedian(peak[:, li])))
     return out
+
+
+def simulated_links(scenario: Scenario | str = "office", frames: int = 400, seed: int = 0,
+                    liveliness: float | None = None) -> list[Windows]:
+    """Empty-room windows of each link on its own (`frames` reports: 10 s at 40 Hz by default,
+    long enough for the room's slow motions), at the scenario's or another liveliness level."""
+    from pcc.simulator.mesh import MeshSimulator
+
+    sim = MeshSimulator(load_scenario(scenario, liveliness=liveliness), load_person("P0"), seed=seed)
+    rep = sim.reports(None, n_frames=frames)
+    return [_windows(sim, rep, links=np.arange(len(sim.links))[None, :] == li) for li in range(len(sim.links))]
+
+
+def tail_stats(w: Windows) -> TailStats:
+    mag, fpt = w.mag.astype(float), w.first_path_tap
+    noise_power = (NOISE_RMS_PER_STD_NOISE * w.std_noise.astype(float)) ** 2  # per frame
+    noise = float(noise_power.mean())
+    power = np.mean(mag**2, axis=0)
+    excess = np.arange(mag.shape[1]) - fpt
+    smooth = np.convolve(power, np.ones(5) / 5, mode="same")
+    below = np.flatnonzero((excess >= 10) & (10 * np.log10(smooth / noise) < REACH_OVER_NOISE_DB))
+    reach = float(excess[below[0]] if len(below) else excess[-1]) * TAP_PERIOD_NS
+    a, b = TAIL_OVER_NOISE_TAPS
+    over = float(10 * np.log10(power[fpt + a: fpt + b + 1].mean() / noise))
+    sel = (excess >= -2) & (power >= 10 ** (REACH_OVER_NOISE_DB / 10) * noise)
+    pdp, tau = np.maximum(power - noise, 0.0)[sel], excess[sel] * TAP_PERIOD_NS
+    mean_tau = np.sum(pdp * tau) / np.sum(pdp)
+    spread = float(np.sqrt(max(np.sum(pdp * tau**2) / np.sum(pdp) - mean_tau**2, 0.0)))
+    k0, k1 = TAIL_FIT_TAPS
+    fit = np.arange(fpt + k0, fpt + k1)
+    rel = np.mean((mag / mag.max(axis=1, keepdims=True)) ** 2, axis=0)  # as `los_stats`
+    slope = float(np.polyfit(fit * TAP_PERIOD_NS, 10 * np.log10(rel[fit]), 1)[0])
+
+    def cv(x: np.ndarray) -> np.ndarray:  # std / mean over frames, the noise's variance taken out
+        return np.sqrt(np.maximum(x.var(axis=0) - noise / 2, 0.0)) / x.mean(axis=0)
+
+    strong = power >= 10 ** (STRONG_TAP_DB / 10) * noise
+    return TailStats(
+        n=len(mag), reach_ns=reach, over_noise_db=over, decay_db_per_ns=slope, delay_spread_ns=spread,
+        strong_taps=int(strong.sum()), strong_tap_cv=float(np.median(cv(mag)[strong])),
+        peak_cv=float(cv(mag.max(axis=1)[:, None])[0]),
+    )
+
+
+def spur_stats(mag: np.ndarray, first_tap: int = NOISE_TAPS[0], period: int = 63) -> SpurStats:
+    """`mag` (N, T): noise-only magnitudes of accumulator taps first_tap .. first_tap + T."""
+    rms = np.sqrt(np.mean(mag**2, axis=1, keepdims=True))
+    per_tap = np.mean((mag / rms) ** 2, axis=0)
+    taps = first_tap + np.arange(mag.shape[1])
+    comb = per_tap[taps % period == 0].mean() / np.median(per_tap)
+    beyond = mag > 3 * rms
+    hits = beyond.sum(axis=0)
+    often = hits >= max(2, int(np.ceil(0.03 * len(mag))))
+    return SpurStats(float(10 * np.log10(comb)), float(hits[often].sum() / max(hits.sum(), 1)))
 
 
 def los_stats(w: Windows) -> LosStats:
@@ -331,8 +429,8 @@ def full_table(folder: Path = REAL_DIR, seed: int = 0) -> str:
     lengths = [d for d, _ in levels.values()]
     lines.append("")
     lines.append(f"Line-of-sight peak over distance: real {min(real_peaks):.0f}-{max(real_peaks):.0f} at 2-8.41 m "
-                 f"({20 * np.log10(max(real_peaks) / min(real_peaks)):.2f} dB apart, path loss 12.5 dB); simulator "
-                 f"{min(sim_peaks):.0f}-{max(sim_peaks):.0f} (hardware offsets divided out) over links of {min(lengths):.1f}-{max(lengths):.1f} m "
+                 f"({20 * np.log10(max(real_peaks) / min(real_peaks)):.2f} dB apart, path loss 12.5 dB); simulator, "
+                 f"median of each link, {min(sim_peaks):.0f}-{max(sim_peaks):.0f} over links of {min(lengths):.1f}-{max(lengths):.1f} m "
                  f"({20 * np.log10(max(sim_peaks) / min(sim_peaks)):.2f} dB apart, path loss "
                  f"{20 * np.log10(max(lengths) / min(lengths)):.1f} dB).")
     offs = " ".join(f"{o:+d}" for o in SHAPE_OFFSETS)
@@ -344,6 +442,49 @@ def full_table(folder: Path = REAL_DIR, seed: int = 0) -> str:
     lines.append("| --- |" + " --- |" * len(SHAPE_OFFSETS))
     lines.append("| real | " + " | ".join(f"{v:.2f}" for v in real_all.shape) + " |")
     lines.append("| simulator | " + " | ".join(f"{v:.2f}" for v in sim_los.shape) + " |")
+    lines.append("")
+    lines.append(tail_table(folder, seed))
+    return "\n".join(lines)
+
+
+#: liveliness levels `tail_table` shows: a still room, the captures' line-of-sight level (the
+#: office's default), the lively end
+TABLE_LEVELS = ((0.0, "sim still (0)"), (None, "sim office"), (1.0, "sim lively (1)"))
+
+
+def tail_table(folder: Path = REAL_DIR, seed: int = 0) -> str:
+    """The multipath tail, the frame-to-frame variation and the spurs of every capture beside the
+    simulator's 14 links at three liveliness levels (median and range over the links)."""
+    caps = [(label, tail_stats(load_real(folder, (name,))), spur_stats(load_real(folder, (name,)).noise))
+            for label, name in zip(("2m", "4.55m", "8.41m", "12.79m blocked"), (*LOS_FILES, *NLOS_FILES), strict=True)]
+    default = load_scenario("office").liveliness.level
+    sims = []
+    for level, label in TABLE_LEVELS:
+        links = [tail_stats(w) for w in simulated_links(seed=seed, liveliness=level)]
+        sims.append((label.replace("office", f"office ({default:g})"), links))
+    spurs = spur_stats(simulated_noise(seed=seed))
+    rows = [
+        ("tail reach above the noise (ns)", "reach_ns", "{:.0f}"),
+        (f"tail over the noise, taps +{TAIL_OVER_NOISE_TAPS[0]}..+{TAIL_OVER_NOISE_TAPS[1]} (dB)", "over_noise_db", "{:.1f}"),
+        (f"tail decay, taps +{TAIL_FIT_TAPS[0]}..+{TAIL_FIT_TAPS[1]} (dB/ns)", "decay_db_per_ns", "{:.2f}"),
+        ("rms delay spread (ns)", "delay_spread_ns", "{:.1f}"),
+        (f"strong taps (>= {STRONG_TAP_DB:g} dB over the noise)", "strong_taps", "{:.0f}"),
+        ("strong-tap variation, std / mean", "strong_tap_cv", "{:.2f}"),
+        ("peak variation, std / mean (%)", "peak_cv", "{:.1f}"),
+    ]
+    head = [c[0] for c in caps] + [label for label, _ in sims]
+    lines = ["| statistic | " + " | ".join(head) + " |", "| --- |" + " --- |" * len(head)]
+    for label, attr, fmt in rows:
+        scale = 100.0 if attr == "peak_cv" else 1.0
+        real = [fmt.format(scale * getattr(t, attr)) for _, t, _ in caps]
+        sim = []
+        for _, links in sims:
+            v = scale * np.array([getattr(t, attr) for t in links], dtype=float)
+            sim.append(f"{fmt.format(np.median(v))} ({fmt.format(v.min())} .. {fmt.format(v.max())})")
+        lines.append(f"| {label} | " + " | ".join(real + sim) + " |")
+    spur = [f"{z.comb_over_noise_db:.1f} dB, {z.repeat_share:.2f}" for _, _, z in caps]
+    spur += [f"{spurs.comb_over_noise_db:.1f} dB, {spurs.repeat_share:.2f}"] * len(sims)
+    lines.append("| spurs: taps 63 k over the median tap, share of > 3 rms taps on recurring taps | " + " | ".join(spur) + " |")
     return "\n".join(lines)
 
 

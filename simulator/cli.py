@@ -63,9 +63,12 @@ def scene_person(person: str, *, imu: bool = False):
 @click.option("--others", type=int, default=0, show_default=True, help="more walkers, never in `position`")
 @click.option("--absent-fraction", "absent_fraction", type=float, default=0.0, show_default=True,
               help="fraction of the time the person is out of the room (leaves and comes back)")
+@click.option("--liveliness", type=float, default=None,
+              help="how much the empty room moves by itself, 0 (still) .. 1 (the lively end); default: the scenario's")
 @click.option("--quiet", is_flag=True, help="no progress bar")
 def simulate(out: Path, person: str, minutes: float, seed: int, scenario: str, no_pdr: bool, imu: bool,
-             plot: Path | None, session: int, others: int, absent_fraction: float, quiet: bool) -> None:
+             plot: Path | None, session: int, others: int, absent_fraction: float, liveliness: float | None,
+             quiet: bool) -> None:
     """Simulate a person walking through the passive UWB mesh; write the recording to OUT."""
     from pcc.simulator.config import load_scenario
     from pcc.simulator.mesh import MeshSimulator
@@ -75,7 +78,7 @@ def simulate(out: Path, person: str, minutes: float, seed: int, scenario: str, n
     if seed < 0:
         raise UserError(f"--seed must be >= 0, got {seed}")
     check_output_path(out)
-    scen = load_scenario(scenario)
+    scen = load_scenario(scenario, liveliness=liveliness)
     pers = scene_person(person, imu=imu)
     if plot is not None and not plot.parent.exists():
         raise UserError(f"--plot {plot}: folder {plot.parent} does not exist")

@@ -59,6 +59,61 @@ class Room(_Model):
     max_order: int = Field(default=2, ge=0, le=2)
 
 
+class Diffuse(_Model):
+    """The room's diffuse (reverberant) multipath: what walls, furniture and higher-order bounces
+    scatter into every direction (room electromagnetics: Andersen et al., IEEE AP Magazine 49(2),
+    2007; Steinboeck et al., IEEE TAP 61(1), 2013). Its power delay density after the direct path is
+    G0 exp(-tau / T), G0 = c lambda^2 / (8 pi V) for isotropic antennas, T = 4 V / (c A absorption)
+    (Sabine); `simulator/diffuse.py` draws one fixed realisation of it per link."""
+
+    #: mean absorption coefficient of the room's surfaces (Sabine): sets the reverberation time
+    absorption: float = Field(default=0.0, ge=0.0, le=1.0)
+    #: level of the tail relative to the isotropic G0 (antenna patterns and efficiency), dB
+    level_db: float = Field(default=0.0, ge=-40.0, le=20.0)
+    #: the tail builds up over this many ns after the direct path (1 - exp(-x / rise))
+    rise_ns: float = Field(default=0.0, ge=0.0, le=50.0)
+    #: components per ns of the realisation (dense enough to look continuous at 500 MHz)
+    density_per_ns: float = Field(default=2.0, gt=0.0, le=20.0)
+    #: share of the diffuse power scattered by furniture (moved by a session's clutter jitter)
+    furniture_share: float = Field(default=0.5, ge=0.0, le=1.0)
+    seed: int = 0
+
+
+class Mover(_Model):
+    """Something in (or just outside) the room that moves by itself a little: a point scatterer
+    whose distance along `direction` changes with time, seen through `wall_loss_db` (two ways)."""
+
+    name: str
+    kind: Literal["sway", "rotor", "breathing"]
+    x: float
+    y: float
+    z: float
+    rcs_m2: float = Field(gt=0, le=20)
+    #: displacement scale: std of a sway, amplitude of breathing, radius of a rotor's blades (m)
+    displacement_m: float = Field(ge=0, le=1.0)
+    #: correlation time of a sway, period of breathing, rotation period of a rotor (s)
+    period_s: float = Field(gt=0, le=60)
+    direction_deg: float = 0.0
+    wall_loss_db: float = Field(default=0.0, ge=0, le=60)
+
+
+class Liveliness(_Model):
+    """How lively the empty room is (`simulator/liveliness.py`): small motions (`movers`), a share
+    of the diffuse tail that moves (things nobody named: leaves, papers, people elsewhere), and the
+    receiver's gain steps. `level` scales all of them: 0 a perfectly still room, 1 the lively end
+    of real rooms (simulator/README.md, "Liveliness")."""
+
+    level: float = Field(default=0.0, ge=0.0, le=1.0)
+    #: at level 1: share of each link's diffuse power that moves, and its correlation time
+    dynamic_share: float = Field(default=0.0, ge=0.0, le=1.0)
+    dynamic_tau_s: float = Field(default=1.0, gt=0.0, le=60.0)
+    #: at level 1: the level control's gain step (dB) and how often a link's gain steps (per s)
+    gain_step_db: float = Field(default=0.0, ge=0.0, le=6.0)
+    gain_step_rate_hz: float = Field(default=0.0, ge=0.0, le=40.0)
+    movers: list[Mover] = Field(default_factory=list)
+    seed: int = 0
+
+
 class Zone(_Model):
     x_m: tuple[float, float]
     y_m: tuple[float, float]
@@ -168,6 +223,14 @@ class Radio(_Model):
     #: impulsive noise: this fraction of taps gets `noise_impulse_scale` x the noise (heavier tails)
     noise_impulse_prob: float = Field(default=0.0, ge=0, le=0.5)
     noise_impulse_scale: float = Field(default=1.0, ge=1)
+    #: fixed spurs: every `noise_spur_period_taps`-th accumulator tap carries extra noise of this
+    #: power, relative to the signal-following part and to the thermal part (the captures: tap 63 k)
+    noise_spur_period_taps: int = Field(default=63, ge=2)
+    noise_spur_signal_power: float = Field(default=0.0, ge=0)
+    noise_spur_thermal_power: float = Field(default=0.0, ge=0)
+    #: this share of the impulsive taps falls on a fixed run of accumulator taps per link (seeded)
+    noise_impulse_fixed_share: float = Field(default=0.0, ge=0, le=1)
+    noise_impulse_fixed_taps: int = Field(default=8, ge=1, le=64)
     #: STD_NOISE register = rms |noise| / this ratio (from the real captures)
     std_noise_ratio: float = 2.03
     #: LDE threshold = max(lde_noise_multiplier x STD_NOISE, lde_peak_fraction x peak) (the captures)
@@ -246,6 +309,8 @@ class Scenario(_Model):
     links: list[str]
     scatterers: list[Scatterer] = Field(default_factory=list)
     clutter: Clutter = Clutter()
+    diffuse: Diffuse = Diffuse()
+    liveliness: Liveliness = Liveliness()
     radio: Radio = Radio()
     door: Door | None = None
     #: changes to the room this scenario names itself (simulator/session.py), applied in every session
@@ -375,6 +440,11 @@ def _load(kind: str, name: str, folder: Path, model: type[_Model]):
     except (OSError, tomllib.TOMLDecodeError) as exc:
         raise UserError(f"cannot read {kind} file {path}: {exc}") from exc
     data.setdefault("name", path.stem)
+    base = data.pop("base", None)
+    if base is not None:  # a variant of another file of the same folder: its tables, these on top
+        if Path(str(base)).stem == path.stem:
+            raise UserError(f"invalid {kind} file {path}: base {base!r} is the file itself")
+        data = _merged(_load(kind, str(base), folder, model).model_dump(), data)
     try:
         return model.model_validate(data)
     except ValidationError as exc:
@@ -383,11 +453,27 @@ def _load(kind: str, name: str, folder: Path, model: type[_Model]):
         raise UserError(f"invalid {kind} file {path}: {where}: {first['msg']}") from exc
 
 
-def load_scenario(name: str | Scenario = "office") -> Scenario:
-    """A scenario by name (`simulator/scenarios/NAME.toml`) or path; UserError if unknown."""
-    if isinstance(name, Scenario):
-        return name
-    return _load("scenario", str(name), SCENARIO_DIR, Scenario)
+def _merged(base: dict, over: dict) -> dict:
+    """`over` on top of `base`, tables merged key by key (lists and values replaced)."""
+    out = dict(base)
+    for key, value in over.items():
+        out[key] = _merged(out[key], value) if isinstance(value, dict) and isinstance(out.get(key), dict) else value
+    return out
+
+
+def load_scenario(name: str | Scenario = "office", *, liveliness: float | None = None) -> Scenario:
+    """A scenario by name (`simulator/scenarios/NAME.toml`) or path; UserError if unknown. A file
+    may start from another (`base = "office"`) and change only some tables. `liveliness` overrides
+    the scenario's liveliness level (0 still .. 1 the lively end)."""
+    scen = name if isinstance(name, Scenario) else _load("scenario", str(name), SCENARIO_DIR, Scenario)
+    return scen if liveliness is None else with_liveliness(scen, liveliness)
+
+
+def with_liveliness(scenario: Scenario, level: float) -> Scenario:
+    """The scenario at another liveliness level; UserError outside [0, 1]."""
+    if not (0.0 <= float(level) <= 1.0):
+        raise UserError(f"--liveliness must be in [0, 1] (0 a still room, 1 the lively end), got {level}")
+    return scenario.model_copy(update={"liveliness": scenario.liveliness.model_copy(update={"level": float(level)})})
 
 
 def load_person(name: str | Person = "P0") -> Person:

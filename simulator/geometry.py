@@ -18,6 +18,7 @@ import numpy as np
 
 from pcc.simulator.config import Scenario
 from pcc.simulator.constants import SPEED_OF_LIGHT_MPS, TAP_PERIOD_NS, WINDOW_TAPS
+from pcc.simulator.diffuse import diffuse_components
 
 PLANE_NAMES = ("x_min", "x_max", "y_min", "y_max", "floor", "ceiling")
 PLANE_AXIS = (0, 0, 1, 1, 2, 2)
@@ -106,7 +107,8 @@ def _reflection_points(tx: np.ndarray, rx: np.ndarray, planes: tuple[int, ...], 
 
 
 def static_paths(scenario: Scenario, tx_id: int, rx_id: int, *, max_excess_taps: float | None = None) -> PathSet:
-    """Every static path of link tx -> rx whose excess delay fits the reported window."""
+    """Every static path of link tx -> rx whose excess delay fits the reported window: specular
+    (polylines the body can shadow), then the diffuse tail's components (kind `diffuse:k`)."""
     radio = scenario.radio
     wavelength_m = SPEED_OF_LIGHT_MPS / radio.carrier_hz
     tx_node, rx_node = scenario.node(tx_id), scenario.node(rx_id)
@@ -171,6 +173,9 @@ def static_paths(scenario: Scenario, tx_id: int, rx_id: int, *, max_excess_taps:
         / (4 * np.pi * lengths_m[idx])
         * np.exp(-2j * np.pi * radio.carrier_hz * delay_ns[idx] * 1e-9)
     )
+    # the diffuse tail (no polyline: a body takes a negligible share of the reverberant field)
+    d_delay, d_amp = diffuse_components(scenario, tx_id, rx_id, float(delay_ns[0]), max_excess_taps * TAP_PERIOD_NS)
+    kind_list = [kinds[i] for i in idx] + [f"diffuse:{k}" for k in range(len(d_delay))]
     seg_start, seg_end, seg_path = [], [], []
     for new, old in enumerate(idx):
         pts = polylines[old]
@@ -179,9 +184,9 @@ def static_paths(scenario: Scenario, tx_id: int, rx_id: int, *, max_excess_taps:
             seg_end.append(b)
             seg_path.append(new)
     return PathSet(
-        delay_ns=delay_ns[idx],
-        amplitude=amplitude,
-        kind=[kinds[i] for i in idx],
+        delay_ns=np.concatenate([delay_ns[idx], d_delay]),
+        amplitude=np.concatenate([amplitude, d_amp]),
+        kind=kind_list,
         seg_start=np.array(seg_start),
         seg_end=np.array(seg_end),
         seg_path=np.array(seg_path, dtype=np.int64),

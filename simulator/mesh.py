@@ -25,8 +25,15 @@ from scipy.signal import lfilter
 from pcc.dataset import NodeInfo
 from pcc.errors import UserError
 from pcc.simulator.config import Person, Scenario, available_people, load_person, load_scenario, parse_link
-from pcc.simulator.constants import FP_INDEX_SCALE, SPEED_OF_LIGHT_MPS, TAP_PERIOD_NS, WINDOW_TAPS
+from pcc.simulator.constants import (
+    ACCUMULATOR_TAPS,
+    FP_INDEX_SCALE,
+    SPEED_OF_LIGHT_MPS,
+    TAP_PERIOD_NS,
+    WINDOW_TAPS,
+)
 from pcc.simulator.geometry import PathSet, static_paths
+from pcc.simulator.liveliness import RoomLiveliness
 from pcc.simulator.motion import PdrModel, Presence, Walk, Walker
 from pcc.simulator.person import EchoGeometry, Segments
 from pcc.simulator.pulse import Pulse
@@ -148,10 +155,19 @@ class MeshSimulator:
         self.wavelength_m = SPEED_OF_LIGHT_MPS / self.radio.carrier_hz
         self.paths: list[PathSet] = [static_paths(self.scenario, tx, rx) for tx, rx in self._pairs]
         self.los_delay_ns = np.array([p.delay_ns[0] for p in self.paths])
+        self.liveliness = RoomLiveliness(self.scenario, self._pairs, self.los_delay_ns, self.pulse, WIDE_TAPS,
+                                         MARGIN_BEFORE_TAPS, seed=self.seed)
+        for paths in self.paths:  # the tail's moving share is rendered per frame, the rest is static
+            diffuse = np.array([k.startswith("diffuse:") for k in paths.kind])
+            paths.amplitude[diffuse] *= self.liveliness.static_diffuse_factor
         self._build_static_tables()
         self._build_shadow_index()
         self.echo_geometry = EchoGeometry(self.scenario, self._pairs)
         self._gains()
+        # each link's run of accumulator taps where a share of the impulsive noise falls (hardware)
+        self._spur_run_tap = np.array([np.random.default_rng([self.radio.gain_offset_seed, zlib.crc32(link.encode()), 0x5B])
+                                       .integers(0, ACCUMULATOR_TAPS - self.radio.noise_impulse_fixed_taps)
+                                       for link in self.links])
         self._rng = np.random.default_rng([self.seed, 0x51])
         self._pdr = PdrModel(self.person, seed=self.seed) if self.person is not None else None
         self._drift_state = np.zeros(len(self.links))
@@ -220,9 +236,10 @@ class MeshSimulator:
         self._is_los[los] = True
 
     def _gains(self) -> None:
-        """The fixed gain (empty-room peak at agc_peak_acc), the level control's maximum gain, and
-        each link's gain offset: hardware (sigma 1 dB, the same in every recording of the mesh)
-        plus the session's per-node offsets."""
+        """Each link's gain offset: hardware (sigma 1 dB, the same in every recording of the mesh)
+        plus the session's per-node offsets. It acts on the received signal, before the receiver's
+        level control, which takes it out as the chip's does (up to the maximum gain). Also the
+        level control's maximum gain and the fixed gain (the empty room's) used without it."""
         r = self.radio
         nominal = int(np.argmin(np.abs(self._grid - (self.first_path_tap + r.leading_edge_lead_taps + 0.5))))
         self._empty_peak = np.abs(self._static[:, nominal, :]).max(axis=1)
@@ -236,16 +253,17 @@ class MeshSimulator:
         offset_db = offset_db + np.array([node_db.get(tx, 0.0) + node_db.get(rx, 0.0) for tx, rx in self._pairs])
         self.gain_offset_db = offset_db
         self._offset = 10 ** (offset_db / 20)
-        self._gain = r.agc_peak_acc / self._empty_peak * self._offset
         # the strongest sampled peak a unit path can give, and the gain that puts a free-space
         # path of agc_range_m at the target: beyond it the level control has no gain left
         unit_peak = float(np.abs(self.pulse(np.linspace(-2, 8, 2001))).max())
         self._g_max = r.agc_peak_acc / (unit_peak * self.wavelength_m / (4 * np.pi * r.agc_range_m))
+        self._g_fixed = np.minimum(r.agc_peak_acc / (self._empty_peak * self._offset), self._g_max)
+        self._gain = self._g_fixed * self._offset
 
     @property
     def agc_gain(self) -> np.ndarray:
-        """(L,) accumulator units per unit of free-space amplitude of the empty room, before drift
-        and RXPACC (the level control's gain when nobody is there)."""
+        """(L,) accumulator units per unit of free-space amplitude of the empty room, before drift,
+        RXPACC and liveliness (the level control's gain when nobody is there, offset included)."""
         return self._gain.copy()
 
     # ----------------------------------------------------------------- motion
@@ -357,15 +375,28 @@ class MeshSimulator:
         excess = (delay_ns - self.los_delay_ns[None, :]) / TAP_PERIOD_NS
         out.append((np.arange(n * L), (o + MARGIN_BEFORE_TAPS + excess).ravel(), amp.ravel()))
 
-    def _noise(self, n: int, L: int, K: int) -> np.ndarray:
+    def _noise(self, n: int, L: int, K: int, first_tap: np.ndarray | None = None,
+               runs: np.ndarray | None = None) -> np.ndarray:
         """Unit noise (per I/Q component) of the accumulator: impulsive (a fraction of taps gets a
-        larger noise, heavier tails than a Gaussian) and correlated between neighbouring taps
-        (a 2-tap filter, the receiver's bandwidth), as the real captures show."""
+        larger noise, heavier tails than a Gaussian; a share of those on a fixed run of accumulator
+        taps per link) and correlated between neighbouring taps (a 2-tap filter, the receiver's
+        bandwidth), as the real captures show. `first_tap` (n, L): the accumulator tap of each
+        window's first sample (default 0); `runs` (L,): the links' fixed runs (default all links')."""
         r = self.radio
         w = self._rng.standard_normal((n, L, 2 * (K + 1)), dtype=np.float32).view(np.complex64)
         if r.noise_impulse_prob > 0 and w.size:
-            k = int(self._rng.binomial(w.size, r.noise_impulse_prob))
+            p_free = r.noise_impulse_prob * (1.0 - r.noise_impulse_fixed_share)
+            k = int(self._rng.binomial(w.size, p_free))
             w.reshape(-1)[self._rng.integers(w.size, size=k)] *= np.float32(r.noise_impulse_scale)
+            if r.noise_impulse_fixed_share > 0:
+                start = np.zeros((n, L), np.int64) if first_tap is None else np.asarray(first_tap, np.int64)
+                runs = self._spur_run_tap if runs is None else np.asarray(runs)
+                run = (start[..., None] - 1 + np.arange(K + 1)[None, None, :]) - runs[None, :, None]
+                on = (run >= 0) & (run < r.noise_impulse_fixed_taps)
+                p_run = min(1.0, r.noise_impulse_prob * r.noise_impulse_fixed_share * ACCUMULATOR_TAPS / r.noise_impulse_fixed_taps)
+                hit = np.flatnonzero(on)
+                hit = hit[self._rng.uniform(size=len(hit)) < p_run]
+                w.reshape(-1)[hit] *= np.float32(r.noise_impulse_scale)
             w *= np.float32(1.0 / np.sqrt(1 - r.noise_impulse_prob + r.noise_impulse_prob * r.noise_impulse_scale**2))
         b = np.float32(r.noise_tap_filter)
         if b == 0:
@@ -374,10 +405,40 @@ class MeshSimulator:
         out *= np.float32(1.0 / np.sqrt(1.0 + b * b))
         return out
 
-    def noise_samples(self, n: int, taps: int = 600) -> np.ndarray:
-        """(n, taps) complex64: the receiver's noise as it is added to a window at the target peak
-        (for the calibration against the real captures' noise region)."""
-        return self._noise(n, 1, taps)[:, 0] * np.float32(self.radio.noise_sigma_acc)
+    def _spurs(self, first_tap: np.ndarray, K: int, signal_sigma: np.ndarray, thermal_sigma: np.ndarray) -> np.ndarray:
+        """(n, L, K) complex64: the accumulator's fixed spurs, extra noise on every
+        `noise_spur_period_taps`-th accumulator tap (in the captures: tap 63 k, 3-9 dB over the
+        noise, more where the thermal noise dominates), at its place in each window."""
+        r = self.radio
+        n, L = first_tap.shape
+        out = np.zeros((n, L, K), np.complex64)
+        if r.noise_spur_signal_power == 0 and r.noise_spur_thermal_power == 0:
+            return out
+        period = r.noise_spur_period_taps
+        sigma = np.sqrt(r.noise_spur_signal_power * signal_sigma**2 + r.noise_spur_thermal_power * thermal_sigma**2)
+        first = (-np.asarray(first_tap, np.int64)) % period  # the first spur tap of each window
+        for j in range(0, K, period):
+            k = first + j
+            on = k < K
+            f, li = np.nonzero(on)
+            v = (self._rng.standard_normal(len(f)) + 1j * self._rng.standard_normal(len(f))) * sigma[f, li]
+            out[f, li, k[f, li]] = v.astype(np.complex64)
+        return out
+
+    def noise_samples(self, n: int, taps: tuple[int, int] = (100, 700), link: int = 0) -> np.ndarray:
+        """(n, taps) complex64: the receiver's noise as it is added to accumulator taps [a, b) of
+        `link`'s empty-room reports, spurs included (for the calibration against the real
+        captures' noise region)."""
+        r = self.radio
+        a, b = taps
+        first = np.full((n, 1), a, np.int64)
+        g_rx = float(self._g_fixed[link])
+        signal_sigma = np.full((n, 1), r.noise_sigma_acc)
+        thermal_sigma = np.full((n, 1), r.noise_floor_sigma_acc * g_rx / self._g_max)
+        sigma = np.sqrt(signal_sigma**2 + thermal_sigma**2).astype(np.float32)
+        w = self._noise(n, 1, b - a, first, self._spur_run_tap[link: link + 1]) * sigma[:, :, None]
+        w += self._spurs(first, b - a, signal_sigma, thermal_sigma)
+        return w[:, 0]
 
     def _detect(self, mag: np.ndarray, std_noise: np.ndarray, start0: np.ndarray, fp_nominal: np.ndarray):
         """The chip's leading-edge detection on |window| (n, L, WIDE): the threshold is
@@ -442,6 +503,18 @@ class MeshSimulator:
         fp0, start0, o = self._alignment(n)
         g = np.clip(np.rint((o - self._grid_lo) * Pulse.STEPS_PER_TAP).astype(np.intp), 0, len(self._grid) - 1)
         empty = self._static[np.arange(L)[None, :], g]  # (n, L, WIDE)
+        live = self.liveliness
+        if n and live.active:  # the lively room's own motions belong to the empty room
+            empty = empty.copy()
+            for b0 in range(0, n, self.BLOCK_FRAMES):
+                b1 = min(n, b0 + self.BLOCK_FRAMES)
+                parts: list = []
+                live.mover_paths(t_s[b0:b1], o[b0:b1], parts)
+                if parts:
+                    rows, pos, amp = (np.concatenate(x) for x in zip(*parts, strict=True))
+                    empty[b0:b1] += self.pulse.render((b1 - b0) * L, WIDE_TAPS, rows, pos, amp).reshape(b1 - b0, L, WIDE_TAPS)
+                if live.has_dynamic:
+                    empty[b0:b1] += live.dynamic_windows(o[b0:b1])
         present = self.present(walk) if walk is not None else np.zeros(n, dtype=bool)
         others_xy = np.zeros((n, len(self._others), 2))
         other_walks = []
@@ -472,28 +545,30 @@ class MeshSimulator:
                     rows, pos, amp = (np.concatenate(x) for x in zip(*parts, strict=True))
                     clean[b0:b1] += self.pulse.render(nb * L, WIDE_TAPS, rows, pos, amp).reshape(nb, L, WIDE_TAPS)
 
-        # level control: the window's peak to the target (up to the maximum gain), times the link's
-        # offset, a slow drift, a per-packet error and the accumulated preamble symbols
+        # the received level: the link's offset and a slow drift, before the receiver; then the level
+        # control: the window's peak to the target (up to the maximum gain), with a per-packet error,
+        # the liveliness' gain steps, and the accumulated preamble symbols
         rxpacc = np.full((n, L), r.rxpacc_nominal, dtype=np.int64)
         if imp.rxpacc_spread and n:
             spread = self._rng.uniform(size=(n, L)) < r.rxpacc_spread_prob
             rxpacc[spread] += self._rng.choice([-2, -1, 1], size=int(spread.sum()))
         peak_clean = np.abs(clean).max(axis=2) if n else np.zeros((n, L))
-        if imp.level_control:
-            g_agc = np.minimum(r.agc_peak_acc / np.maximum(peak_clean, 1e-12), self._g_max)
-            gain = g_agc * self._offset[None, :]
-            if n:
-                gain = gain * 10 ** (self._rng.standard_normal((n, L)) * (r.agc_error_db_sigma / 20))
-        else:
-            g_agc = np.broadcast_to(r.agc_peak_acc / self._empty_peak, (n, L))
-            gain = np.broadcast_to(self._gain, (n, L))
-        gain = gain * (rxpacc / r.rxpacc_nominal)
+        received = np.broadcast_to(self._offset, (n, L))
         if imp.gain_drift and n:
             rho = np.exp(-1.0 / (rate * r.gain_drift_tau_s))
             w = self._rng.standard_normal((n, L)) * r.gain_drift_db_sigma * np.sqrt(1 - rho**2)
             drift_db, zf = lfilter([1.0], [1.0, -rho], w, axis=0, zi=(rho * self._drift_state)[None, :])
             self._drift_state = drift_db[-1]
-            gain = gain * 10 ** (drift_db / 20)
+            received = received * 10 ** (drift_db / 20)
+        if imp.level_control:
+            g_rx = np.minimum(r.agc_peak_acc / np.maximum(peak_clean * received, 1e-12), self._g_max)
+            gain = g_rx * received
+            if n:
+                gain = gain * 10 ** ((self._rng.standard_normal((n, L)) * r.agc_error_db_sigma + live.gain_steps_db(n)) / 20)
+        else:
+            g_rx = np.broadcast_to(self._g_fixed, (n, L))
+            gain = g_rx * received
+        gain = gain * (rxpacc / r.rxpacc_nominal)
         gain32 = gain.astype(np.float32)[:, :, None]
         clean = np.multiply(clean, gain32, dtype=np.complex64)
         if with_clean:
@@ -505,11 +580,13 @@ class MeshSimulator:
         # noise: a part that follows the signal's level in the accumulator, and the thermal noise
         # of the receiver times the gain (at most noise_floor_sigma_acc, at the maximum gain)
         signal_part = r.noise_sigma_acc * gain * peak_clean / r.agc_peak_acc
-        thermal = r.noise_floor_sigma_acc * (g_agc / self._g_max) * np.sqrt(rxpacc / r.rxpacc_nominal)
+        thermal = r.noise_floor_sigma_acc * (g_rx / self._g_max) * np.sqrt(rxpacc / r.rxpacc_nominal)
         noise_sigma = np.sqrt(signal_part**2 + thermal**2)
         if imp.noise and n:
-            noise = self._noise(n, L, WIDE_TAPS)
+            first_tap = start0 - MARGIN_BEFORE_TAPS
+            noise = self._noise(n, L, WIDE_TAPS, first_tap)
             noise *= noise_sigma.astype(np.float32)[:, :, None]
+            noise += self._spurs(first_tap, WIDE_TAPS, signal_part, thermal)
             rms = np.sqrt(np.mean(noise.real**2 + noise.imag**2, axis=2))
             cir = cir + noise
         else:

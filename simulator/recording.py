@@ -107,6 +107,7 @@ def recording_meta(sim: MeshSimulator, minutes: float) -> RecordingMeta:
             "environment": sim.environment.to_json(),
             "others": sim.n_others,
             "absent_fraction": sim.presence.absent_fraction,
+            "liveliness": sim.scenario.liveliness.level,
         },
     )
 
@@ -121,9 +122,11 @@ def simulate_recording(
     session: int = 0,
     others: int = 0,
     absent_fraction: float = 0.0,
+    liveliness: float | None = None,
 ) -> Recording:
-    """A whole simulated recording in memory (`pcc.dataset.Recording`); person None: nobody."""
-    sim = MeshSimulator(load_scenario(scenario), None if person in (None, "none") else load_person(person), seed=seed,
+    """A whole simulated recording in memory (`pcc.dataset.Recording`); person None: nobody;
+    `liveliness` another level of the room's small motions than the scenario's (0..1)."""
+    sim = MeshSimulator(load_scenario(scenario, liveliness=liveliness), None if person in (None, "none") else load_person(person), seed=seed,
                         session=session, others=others, absent_fraction=absent_fraction)
     pdr = pdr and sim.person is not None
     n = n_frames_for(minutes)

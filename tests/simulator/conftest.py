@@ -9,9 +9,10 @@ from pcc.simulator import Impairments, MeshSimulator, load_person, load_scenario
 
 
 def variant(name: str = "office", *, walls: dict | None = None, order: int | None = None, scatterers: bool = True,
-            clutter: bool = True):
-    """The scenario with some physics switched off, to look at one effect at a time."""
-    scen = load_scenario(name)
+            clutter: bool = True, diffuse: bool | None = None, liveliness: float = 0.0):
+    """The scenario with some physics switched off, to look at one effect at a time: a still room
+    by default, and without the diffuse tail when the clutter is off too (unless `diffuse`)."""
+    scen = load_scenario(name, liveliness=liveliness)
     room = scen.room
     if walls is not None:
         refl = {k: 0.0 for k in ("x_min", "x_max", "y_min", "y_max", "floor", "ceiling")}
@@ -24,6 +25,8 @@ def variant(name: str = "office", *, walls: dict | None = None, order: int | Non
         update["scatterers"] = []
     if not clutter:
         update["clutter"] = scen.clutter.model_copy(update={"count": 0})
+    if not (clutter if diffuse is None else diffuse):
+        update["diffuse"] = scen.diffuse.model_copy(update={"absorption": 0.0})
     return scen.model_copy(update=update)
 
 

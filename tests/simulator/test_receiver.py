@@ -22,15 +22,17 @@ def _hall(office, distances_m=(2.0, 4.55, 8.41, 12.79)):
 
 
 def test_level_control_holds_the_line_of_sight_peak_over_distance(office):
-    sim = MeshSimulator(_hall(office), "P0", seed=0, impairments=STEADY)
+    sim = MeshSimulator(_hall(office, (2.0, 4.55, 8.41, 20.0)), "P0", seed=0, impairments=STEADY)
     rep = sim.reports(None, n_frames=150)
     peak_db = 20 * np.log10(np.abs(rep.cir).max(axis=2).mean(axis=0))
     # 2, 4.55, 8.41 m: 12.5 dB of path loss, held within 0.3 dB (the real captures: 0.08 dB)
     assert np.ptp(peak_db[:3]) < 0.3
     assert abs(peak_db[0] - 20 * np.log10(office.radio.agc_peak_acc)) < 0.3
-    # beyond the level control's range (agc_range_m = 10 m) the gain runs out: 12.79 m comes out lower
-    expected = 20 * np.log10(office.radio.agc_range_m / 12.79)
-    assert peak_db[3] - peak_db[0] == pytest.approx(expected, abs=1.0)
+    # beyond the level control's range (a free-space path of agc_range_m = 11.5 m) the gain runs
+    # out: 20 m comes out lower, by less than free space says (the floor, ceiling and diffuse tail
+    # add to a long link's first cluster)
+    free_space = 20 * np.log10(office.radio.agc_range_m / 20.0)
+    assert free_space < peak_db[3] - peak_db[0] < -1.0
     # and STD_NOISE falls with the gain there, as in the real blocked capture
     assert rep.std_noise[:, 3].mean() < 0.95 * rep.std_noise[:, :3].mean()
 

@@ -11,6 +11,7 @@ from pcc.cli import main
 from pcc.dataset import read_recording
 from pcc.firmware_protocol.emulator.world import World
 from pcc.simulator import Impairments, MeshSimulator, simulate_recording
+from pcc.simulator.config import with_liveliness
 from pcc.simulator.motion import Presence
 
 
@@ -42,8 +43,8 @@ def test_the_empty_room_is_static_apart_from_the_receiver(office, tmp_path, caps
     assert rec.meta.extra["person"] == "none"
     assert rec.present is not None and not rec.present.any() and np.isnan(rec.position).all()
     assert rec.velocity is None  # nobody wears a foot IMU
-    # the bare windows never change: nobody moves
-    sim = MeshSimulator(office, None, seed=0, impairments=Impairments.none())
+    # the bare windows of a still room never change: nobody moves (a lively one: test_liveliness.py)
+    sim = MeshSimulator(with_liveliness(office, 0.0), None, seed=0, impairments=Impairments.none())
     rep = sim.reports(sim.walker().next(100), with_clean=True)
     assert not rep.present.any()
     np.testing.assert_array_equal(rep.clean, np.broadcast_to(rep.clean[:1], rep.clean.shape))
