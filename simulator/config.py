@@ -97,6 +97,7 @@ class Mover(_Model):
     wall_loss_db: float = Field(default=0.0, ge=0, le=60)
 
 
+
 class Liveliness(_Model):
     """How lively the empty room is (`simulator/liveliness.py`): small motions (`movers`), a share
     of the diffuse tail that moves (things nobody named: leaves, papers, people elsewhere), and the
