@@ -69,7 +69,10 @@ model: $(VENV)/.stamp-dev
 EXPERIMENTS_FIRST := windows references smoothing environment
 EXPERIMENTS_SIDE_BY_SIDE := ablation pdr
 EXPERIMENTS_OUT ?= build/experiments
-EXPERIMENTS_FLAGS ?= --quick
+# the recipe: `--recipe shipped` (the shipped model's data and epochs on six windows: `windows` and
+# `ablation` take hours on one core, resumed from the cache by the next `make experiments`);
+# `--quick` for the short one (models/README.md "Experiments")
+EXPERIMENTS_FLAGS ?= --recipe shipped
 EXPERIMENT = OMP_NUM_THREADS=1 nice $(BIN)/pcc experiment
 experiments: $(VENV)/.stamp-dev
 	@mkdir -p $(EXPERIMENTS_OUT); failed=""; \

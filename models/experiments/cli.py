@@ -1,4 +1,4 @@
-"""`pcc experiment NAME --out DIR [--quick] [--device cpu|cuda]` (CONTRACT.md).
+"""`pcc experiment NAME --out DIR [--quick | --recipe quick|shipped|full] [--device cpu|cuda]` (CONTRACT.md).
 
 Writes the experiment's tables (Markdown and JSON) and plots (PNG) under DIR, keeps its
 recordings and models in DIR/cache/<recipe>/ so that a rerun resumes, shows its progress on
@@ -22,10 +22,13 @@ from pcc.models.experiments import NAMES
 @click.option("--out", "out", required=True, type=click.Path(file_okay=False, path_type=Path),
               help="folder for the tables, plots and the cache")
 @click.option("--quick", is_flag=True, help="less data and fewer epochs (README: under an hour on two cores)")
+@click.option("--recipe", "recipe", type=click.Choice(["quick", "shipped", "full"]), default=None,
+              help="quick (= --quick), shipped (the shipped model's data and epochs, six windows; hours on one core), "
+                   "full (the default)")
 @click.option("--device", type=click.Choice(["cpu", "cuda"]), default="cpu", show_default=True,
               help="cuda trains the paper's network (and, without --quick, on the paper's protocol)")
 @click.option("--quiet", is_flag=True, help="no progress bars")
-def experiment(name: str, out: Path, quick: bool, device: str, quiet: bool) -> None:
+def experiment(name: str, out: Path, quick: bool, recipe: str | None, device: str, quiet: bool) -> None:
     """Run experiment NAME: the paper's (windows, ablation) or ours (references, pdr, environment, smoothing)."""
     from pcc.models.experiments.runner import Workspace, recipe_for
 
@@ -37,7 +40,9 @@ def experiment(name: str, out: Path, quick: bool, device: str, quiet: bool) -> N
     module = importlib.import_module(f"pcc.models.experiments.{name}")
     if hasattr(module, "check"):
         module.check()  # an experiment that cannot run here says so before it simulates anything
-    workspace = Workspace(out, recipe_for(quick, device), progress=not quiet)
+    if quick and recipe not in (None, "quick"):
+        raise UserError(f"--quick and --recipe {recipe} contradict each other: give one")
+    workspace = Workspace(out, recipe_for(recipe or quick, device), progress=not quiet)
     try:
         summary = module.run(workspace)
     finally:

@@ -40,6 +40,7 @@ PAPER_PROTOCOL = {
 TRAIN_PERSON, TEST_PEOPLE = "P0", ("P1", "P2")
 SEEDS = {"P0": 0, "P1": 1, "P2": 2}  # as make_model.sh: the shipped model's recordings
 SCENARIO = "office"
+EMPTY_ROOM_SEED = 100  # as make_model.sh: the shipped model's empty room
 
 
 @dataclass(frozen=True)
@@ -57,6 +58,12 @@ class Recipe:
     max_minutes: float | None = None  # wall-clock cap per training (then it exports what it has)
     device: str = "cpu"
     threads: int = 1
+    #: the input (`pcc.runtime.preprocessing` kind); complex_residual subtracts an empty room of
+    #: `empty_room_minutes` simulated in the training room, as `make model` does
+    normalise: str = "magnitude_global_max"
+    empty_room_minutes: float = 0.0
+    #: the window sweep's windows (None: the paper's twelve)
+    windows_s: tuple[float, ...] | None = None
 
     def differences(self) -> list[str]:
         """Where this recipe departs from the paper's protocol, one phrase each (for every table)."""
@@ -72,6 +79,13 @@ class Recipe:
         if (self.train_minutes, self.test_minutes) != (40, (20, 10)):
             out.append(f"P0 {self.train_minutes:g} min, P1 {self.test_minutes[0]:g} min, P2 {self.test_minutes[1]:g} min "
                        "instead of 40 / 20 / 10")
+        if self.batch_size != PAPER_PROTOCOL["batch_size"]:
+            out.append(f"batch {self.batch_size} instead of 128")
+        if self.normalise != "magnitude_global_max":
+            out.append(f"input `{self.normalise}` (the empty room, {self.empty_room_minutes:g} min, subtracted) "
+                       "instead of magnitudes")
+        if self.windows_s is not None:
+            out.append(f"windows {', '.join(f'{w:g}' for w in self.windows_s)} s of the paper's twelve")
         out.append("simulated office (simulator/), not the paper's measured room")
         return out
 
@@ -81,14 +95,33 @@ class Recipe:
                 f"device {self.device}")
 
 
-def recipe_for(quick: bool, device: str) -> Recipe:
-    """`--quick` and `--device` -> the recipe (README: "Experiments" gives each one's time).
+#: `--recipe` names: `quick` (= `--quick`), `shipped` (the shipped model's data and epochs), `full`
+RECIPES = ("quick", "shipped", "full")
+#: the windows `shipped` sweeps: the paper's failures (1, 2 s), its knee (3, 5 s), 10 s and one long one
+SHIPPED_WINDOWS_S = (1.0, 2.0, 3.0, 5.0, 10.0, 40.0)
+
+
+def recipe_for(quick: bool | str, device: str) -> Recipe:
+    """`--quick` (True) or a `--recipe` name, and `--device` -> the recipe (models/README.md
+    "Experiments" gives each one's time). False: `full`.
 
     CPU trains `lite` (about 150 times faster than `paper` here); a GPU trains the paper's network,
-    and without `--quick` on the paper's protocol exactly.
+    and with `full` on the paper's protocol exactly. `shipped` is between quick and the paper:
+    the shipped model's recipe (`make model`: 32 min of P0, 12 epochs at lr 1e-3, batch 32, the
+    empty room subtracted in the complex domain, 5-minute tests) on six windows, so that its 10 s
+    row is the shipped model's and a sweep can show the paper's trends on one core in hours.
     """
     if device not in ("cpu", "cuda"):
         raise UserError(f"--device {device!r}: expected cpu or cuda")
+    name = "quick" if quick is True else "full" if quick is False else str(quick)
+    if name not in RECIPES:
+        raise UserError(f"--recipe {name!r}: expected one of {', '.join(RECIPES)}")
+    quick = name == "quick"
+    if name == "shipped":
+        arch = "lite" if device == "cpu" else "paper"
+        return Recipe(f"shipped-{arch}", arch, epochs=12, lr=1e-3, train_minutes=32, test_minutes=(5, 5), batch_size=32,
+                      max_minutes=45 if device == "cpu" else None, device=device, normalise="complex_residual",
+                      empty_room_minutes=1.0, windows_s=SHIPPED_WINDOWS_S)
     if device == "cpu":
         if quick:
             return Recipe("quick-lite", "lite", epochs=4, lr=1e-3, train_minutes=10, test_minutes=(3, 3), max_minutes=4)
@@ -189,10 +222,12 @@ class Workspace:
     def _check_recipe(self) -> None:
         """The cache folder holds one recipe; a changed definition under the same name would mix results."""
         stamp = self.cache / "recipe.json"
-        mine = asdict(self.recipe)
-        mine["test_minutes"] = list(mine["test_minutes"])
+        mine = json.loads(json.dumps(asdict(self.recipe)))  # tuples as lists, as on disk
         if stamp.exists():
-            theirs = json.loads(stamp.read_text())
+            # a cache stamped before a field existed holds that field's default
+            defaults = {f: json.loads(json.dumps(asdict(Recipe("", "", 0, 0.0, 0.0, (0.0, 0.0)))[f]))
+                        for f in ("normalise", "empty_room_minutes", "windows_s")}
+            theirs = {**defaults, **json.loads(stamp.read_text())}
             if theirs != mine:
                 raise UserError(f"--out {self.out}: its cache {self.cache} was made with a different recipe "
                                 f"{theirs}; delete that folder or choose another --out")
@@ -258,6 +293,21 @@ class Workspace:
     def train_recording(self) -> Path:
         return self.simulated_recording(TRAIN_PERSON, self.recipe.train_minutes, SEEDS[TRAIN_PERSON])
 
+    def empty_recording(self) -> Path | None:
+        """The training room with nobody in it (`make model`'s none-1min-seed100), for recipes
+        whose input subtracts it; None for the others."""
+        minutes = self.recipe.empty_room_minutes
+        if not minutes:
+            return None
+        from pcc.simulator.config import load_scenario
+        from pcc.simulator.mesh import MeshSimulator
+        from pcc.simulator.recording import write_simulation
+
+        def write(path: Path) -> None:
+            write_simulation(path, MeshSimulator(load_scenario(SCENARIO), None, seed=EMPTY_ROOM_SEED), minutes, pdr=False)
+
+        return self.make_recording(f"none-{minutes:g}min-seed{EMPTY_ROOM_SEED}", write)
+
     def test_recordings(self) -> dict[str, Path]:
         return {p: self.simulated_recording(p, m, SEEDS[p]) for p, m in zip(TEST_PEOPLE, self.recipe.test_minutes, strict=True)}
 
@@ -276,10 +326,14 @@ class Workspace:
             self.reused += 1
         else:
             r = self.recipe
+            # the fp baseline keeps plain magnitudes, as make_model.sh's
+            normalise = r.normalise if method == "pcc" else "magnitude_global_max"
+            empty = self.empty_recording() if normalise != "magnitude_global_max" else None
             cfg = TrainConfig(
                 data=data, out=out, method=method, window_s=window_s, links=links, arch=r.arch, epochs=r.epochs,
                 width=r.width, device=r.device, seed=seed, lr=r.lr, batch_size=r.batch_size, max_minutes=r.max_minutes,
                 threads=r.threads, resume=(out / CHECKPOINT).exists(), progress=self.progress,
+                normalise=normalise, empty_room=empty,
             )
             train(cfg)
             self.trained += 1

@@ -36,8 +36,9 @@ def steps(windows_s: Sequence[float]) -> int:
     return 3 + len(windows_s) + 1  # three recordings, one model per window, fp
 
 
-def run(ws: Workspace, windows_s: Sequence[float] = WINDOWS_S, chart_windows_s: Sequence[float] = CHART_WINDOWS_S) -> dict:
-    windows_s = sorted({float(w) for w in windows_s})
+def run(ws: Workspace, windows_s: Sequence[float] | None = None, chart_windows_s: Sequence[float] = CHART_WINDOWS_S) -> dict:
+    """The sweep over `windows_s` (default: the recipe's, else the paper's twelve)."""
+    windows_s = sorted({float(w) for w in (windows_s or ws.recipe.windows_s or WINDOWS_S)})
     ws.plan(steps(windows_s), "experiment windows")
     tests = ws.test_recordings()
     ws.train_recording()

@@ -121,6 +121,38 @@ def test_recipes_say_how_they_differ_from_the_paper():
         runner.recipe_for(True, "tpu")
 
 
+def test_the_shipped_recipe_is_make_models_on_six_windows(tmp_path):
+    shipped = runner.recipe_for("shipped", "cpu")
+    assert (shipped.train_minutes, shipped.epochs, shipped.batch_size, shipped.lr) == (32, 12, 32, 1e-3)
+    assert shipped.normalise == "complex_residual" and shipped.test_minutes == (5, 5)
+    assert shipped.windows_s == (1, 2, 3, 5, 10, 40)
+    said = " ".join(shipped.differences())
+    assert "batch 32" in said and "complex_residual" in said and "windows 1, 2, 3, 5, 10, 40 s" in said
+    assert runner.recipe_for("shipped", "cuda").arch == "paper"
+    with pytest.raises(UserError, match="recipe"):
+        runner.recipe_for("slow", "cpu")
+    # a cache stamped before the recipe had these fields is the same recipe
+    Workspace(tmp_path, TINY, progress=False)
+    stamp = tmp_path / "cache" / "tiny" / "recipe.json"
+    old = json.loads(stamp.read_text())
+    for field in ("normalise", "empty_room_minutes", "windows_s"):
+        del old[field]
+    stamp.write_text(json.dumps(old))
+    Workspace(tmp_path, TINY, progress=False)
+
+
+def test_a_residual_recipe_trains_on_the_empty_room_and_sweeps_its_own_windows(tmp_path):
+    tiny = Recipe("tiny-residual", "lite", epochs=1, lr=1e-3, train_minutes=0.4, test_minutes=(0.2, 0.2), width=8,
+                  normalise="complex_residual", empty_room_minutes=0.1, windows_s=(10.0,))
+    ws = Workspace(tmp_path, tiny, progress=False)
+    result = ws.result("windows", windows.run(ws, chart_windows_s=(10,)))
+    assert result["windows_s"] == [10.0] and result["trained"] == 2 and result["simulated"] == 4  # + the empty room
+    info = json.loads((tmp_path / "cache" / "tiny-residual" / "models" / "pcc-full-w10" / "model.json").read_text())
+    assert info["preprocessing"]["kind"] == "complex_residual"
+    fp = json.loads((tmp_path / "cache" / "tiny-residual" / "models" / "fp-full" / "model.json").read_text())
+    assert fp["preprocessing"]["kind"] == "magnitude_global_max"  # the baseline keeps plain magnitudes
+
+
 def test_degraded_velocity_has_the_asked_errors():
     t = np.arange(0, 120, 0.025)
     v = np.tile([1.0, 0.0], (len(t), 1))
