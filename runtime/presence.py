@@ -17,6 +17,20 @@ that moved. Each link's
 profile is divided by its own energy first, so the receiver's per-packet level control and a
 node's gain drift do not count as presence.
 
+In a lively room (issue 33: a curtain, a fan, the diffuse tail's moving share, people beyond a
+wall) the level-normalised magnitudes move by themselves as much as a person moves them, and
+mostly because each report's sub-tap alignment differs: the spread of the empty room then hides
+the person. Given the reports' FP_INDEX, the background also keeps the empty room's mean
+*aligned complex* report (`Background.reference`, `pcc.runtime.background.align_reports`: the
+first path put on its tap, its phase turned to zero, unit energy per link), and the detector's
+input becomes the residual magnitude |aligned - reference| of every tap: what the empty room
+does not produce, in units of what it does (the same mean, spread and z2 as above), scored with
+`PresenceSettings.for_residual()` (the 3rd quartile over links instead of the median). It costs
+one alignment per superframe (two FFTs per link) and needs FP_INDEX; without one (`update_magnitudes`,
+or a background learnt without FP_INDEX) the detector works on magnitudes as before. The
+background follows the room while it is surely empty (score below `exit_score`), so a person not
+yet seen is not learnt as the room.
+
 States follow the score with hysteresis: occupied once the score stays above `enter_score` for
 `enter_hold_s`, empty once it stays below `exit_score` for `exit_hold_s` (no flapping around one
 threshold). The background is kept up to date while the room is empty (an exponential average
@@ -36,6 +50,7 @@ import shapely
 from shapely.geometry import Polygon
 
 from pcc.constants import BANDWIDTH_HZ, SPEED_OF_LIGHT_MPS, SUPERFRAME_RATE_HZ, TAP_PERIOD_NS
+from pcc.runtime.background import align_reports
 from pcc.runtime.preprocessing import link_unit_energy
 
 SD_FLOOR = 1e-4  # of a level-normalised tap: keeps a tap that never varied from dividing by zero
@@ -62,9 +77,19 @@ class PresenceSettings:
     nuisance_z2: float = 9.0  # a tap that moved this far (z2) at a re-learning changes by itself ...
     nuisance_spread_taps: int = 3  # ... and so do its neighbours (a swinging door sweeps its delay)
     nuisance_max_fraction: float = 0.25  # of a link's taps at most are left out of its score
+    link_quantile: float = 0.5  # the score is this quantile over links of their mean z2 (0.5: the median)
 
     def to_dict(self) -> dict:
         return dict(vars(self))
+
+    @classmethod
+    def for_residual(cls) -> PresenceSettings:
+        """The constants for a residual background (`Background.reference`; issue 33). Its
+        residuals are each link's own empty-room spread, so the links of an empty room score
+        alike, and the 3rd quartile over links counts a person whom a quarter of the links see
+        (a slight walker at the lively end is one, bench/test_presence.py); the thresholds
+        move up with it (the empty room's 3rd quartile is higher than its median)."""
+        return cls(link_quantile=0.75, enter_score=1.8, exit_score=1.5)
 
 
 def normalised_magnitudes(cir: np.ndarray) -> np.ndarray:
@@ -72,11 +97,31 @@ def normalised_magnitudes(cir: np.ndarray) -> np.ndarray:
     return link_unit_energy(np.abs(cir))
 
 
+def residual_magnitudes(aligned: np.ndarray, reference: np.ndarray) -> np.ndarray:
+    """(..., L, T) aligned reports and the empty room's mean aligned report -> float32 residual
+    magnitudes |aligned - reference|: the presence input of a background with a `reference`."""
+    return np.abs(aligned - reference).astype(np.float32)
+
+
 def windowed_means(mag: np.ndarray, window_frames: int) -> np.ndarray:
     """(N, L, T) -> (N - w + 1, L, T): the mean of every run of `window_frames` frames."""
     cs = np.cumsum(mag, axis=0, dtype=np.float64)
     cs = np.concatenate([np.zeros((1,) + mag.shape[1:]), cs])
     return ((cs[window_frames:] - cs[:-window_frames]) / window_frames).astype(np.float32)
+
+
+def quantile_of_links(per_link: np.ndarray, q: float) -> np.ndarray | float:
+    """The q-quantile over the last axis, linearly interpolated as np.quantile (0.5: the median,
+    `median_of_links`); for one superframe's few links a sort is much faster."""
+    if q == 0.5:
+        return median_of_links(per_link)
+    if per_link.ndim > 1:
+        return np.quantile(per_link, q, axis=-1)
+    ordered = np.sort(per_link)
+    pos = q * (len(ordered) - 1)
+    lo = int(pos)
+    hi = min(lo + 1, len(ordered) - 1)
+    return float(ordered[lo] + (pos - lo) * (ordered[hi] - ordered[lo]))
 
 
 def median_of_links(per_link: np.ndarray) -> np.ndarray | float:
@@ -130,6 +175,10 @@ class Background:
     #: (L, T) bool: taps something moving by itself reaches (a door that swings by itself, a
     #: curtain), declared (`area_taps`) or learnt at a re-learning; None when there are none
     nuisance: np.ndarray | None = None
+    #: (L, T) complex128: the empty room's mean aligned report; when set, `mean` and `var` are
+    #: those of the residual magnitudes |aligned - reference| (module docstring), else of magnitudes
+    reference: np.ndarray | None = None
+    first_path_tap: int = 5  # where the reports' first path sits (the alignment puts it there)
 
     def __post_init__(self) -> None:
         self.set_nuisance(self.nuisance)
@@ -144,20 +193,31 @@ class Background:
             self._tap_weight = (kept / np.maximum(kept.sum(axis=-1, keepdims=True), 1)).astype(np.float32)
 
     def copy(self) -> Background:
-        return Background(self.mean.copy(), self.var.copy(), None if self.nuisance is None else self.nuisance.copy())
+        return Background(self.mean.copy(), self.var.copy(), None if self.nuisance is None else self.nuisance.copy(),
+                          None if self.reference is None else self.reference.copy(), self.first_path_tap)
 
     @classmethod
-    def fit(cls, cir: np.ndarray, window_frames: int) -> Background:
-        """From (N, L, T) CIRs of an empty room (N well above `window_frames`)."""
-        m = windowed_means(normalised_magnitudes(cir), window_frames)
-        if len(m) < 2:
+    def fit(cls, cir: np.ndarray, window_frames: int, fp_index: np.ndarray | None = None,
+            first_path_tap: int = 5) -> Background:
+        """From (N, L, T) CIRs of an empty room (N well above `window_frames`); with their (N, L)
+        FP_INDEX, a residual background (the aligned mean report and the residuals' statistics)."""
+        if len(cir) <= window_frames:
             raise ValueError(f"an empty-room background needs more than {window_frames} superframes, got {len(cir)}")
-        return cls(mean=m.mean(axis=0), var=np.maximum(m.var(axis=0), SD_FLOOR**2))
+        reference = None
+        if fp_index is None:
+            features = normalised_magnitudes(cir)
+        else:
+            aligned = align_reports(cir, fp_index, first_path_tap)
+            reference = aligned.mean(axis=0)
+            features = residual_magnitudes(aligned, reference)
+        m = windowed_means(features, window_frames)
+        return cls(mean=m.mean(axis=0), var=np.maximum(m.var(axis=0), SD_FLOOR**2), reference=reference,
+                   first_path_tap=int(first_path_tap))
 
-    def score(self, m: np.ndarray) -> np.ndarray:
-        """Median over links of the mean z2 over taps (the nuisance taps left out), for (..., L, T)
-        windowed means."""
-        return median_of_links(self.link_z2(m - self.mean))
+    def score(self, m: np.ndarray, link_quantile: float = 0.5) -> np.ndarray:
+        """Median (or another quantile) over links of the mean z2 over taps (the nuisance taps
+        left out), for (..., L, T) windowed means."""
+        return quantile_of_links(self.link_z2(m - self.mean), link_quantile)
 
     def link_z2(self, d: np.ndarray) -> np.ndarray:
         """(..., L, T) differences -> (..., L): each link's mean z2 over its taps that count."""
@@ -185,14 +245,18 @@ class Background:
 
     def save(self, path) -> None:
         extra = {} if self.nuisance is None else {"nuisance": self.nuisance}
+        if self.reference is not None:
+            extra.update(reference=self.reference, first_path_tap=np.int64(self.first_path_tap))
         np.savez(path, mean=self.mean, var=self.var, **extra)
 
     @classmethod
     def load(cls, path) -> Background:
         with np.load(path) as data:
             nuisance = np.asarray(data["nuisance"], bool) if "nuisance" in data.files else None
+            reference = np.asarray(data["reference"], np.complex128) if "reference" in data.files else None
+            fpt = int(data["first_path_tap"]) if "first_path_tap" in data.files else 5
             return cls(mean=np.asarray(data["mean"], np.float32), var=np.asarray(data["var"], np.float32),
-                       nuisance=nuisance)
+                       nuisance=nuisance, reference=reference, first_path_tap=fpt)
 
 
 @dataclass(frozen=True)
@@ -210,8 +274,7 @@ class PresenceDetector:
                  shape: tuple[int, int] | None = None, ignore: np.ndarray | None = None) -> None:
         """`background` None: no empty room known yet. The detector then says occupied (the safe
         answer) and learns the room once it has been static for `rebaseline_after_s`, with the
-        spread of each tap estimated from the receiver noise (half the mean square change between
-        consecutive superframes, over the window). `ignore` (L, T) bool: taps the installer said
+        spread of each tap estimated from how much a window's mean changes over `motion_lag_s`. `ignore` (L, T) bool: taps the installer said
         change by themselves (`area_taps`), left out of the score whatever background is used."""
         self.settings = s = settings or PresenceSettings()
         if background is None and shape is None:
@@ -224,7 +287,6 @@ class PresenceDetector:
         self.ignore = None if ignore is None else np.asarray(ignore, bool)
         self.background = self._with_ignored(background.copy())
         self.rate_hz = float(rate_hz)
-        self._previous: np.ndarray | None = None
         self._noise_var = np.zeros((n_links, n_taps), np.float64)
         self._noise_n = 0
         self._frames = np.zeros((s.window_frames, n_links, n_taps), np.float32)
@@ -241,6 +303,8 @@ class PresenceDetector:
         self._static_s = 0.0
         self._static_sum: np.ndarray | float = 0.0  # windowed means of the current static run
         self._static_n = 0
+        self._aligned: np.ndarray | None = None  # this superframe's aligned reports (residual background)
+        self._static_aligned: np.ndarray | float = 0.0  # their sum over the current static run
         self.rebaselines = 0
         self.background_age_s = 0.0  # since the background was last (re)learnt from scratch
 
@@ -251,6 +315,7 @@ class PresenceDetector:
         self.learning = False
         self.background_age_s = 0.0
         self._static_s, self._static_sum, self._static_n = 0.0, 0.0, 0
+        self._static_aligned, self._aligned = 0.0, None
 
     def _with_ignored(self, background: Background, carried: np.ndarray | None = None) -> Background:
         """`background` with the declared taps, and those `carried` over from the one it replaces."""
@@ -258,11 +323,21 @@ class PresenceDetector:
         background.set_nuisance(np.logical_or.reduce(masks) if masks else None)
         return background
 
-    def update(self, cir: np.ndarray, usable_mask: np.ndarray | None = None) -> PresenceState:
-        return self.update_magnitudes(normalised_magnitudes(cir), usable_mask)
+    def update(self, cir: np.ndarray, usable_mask: np.ndarray | None = None,
+               fp_index: np.ndarray | None = None) -> PresenceState:
+        """One superframe's (L, T) complex reports (and their (L,) FP_INDEX, which a residual
+        background needs)."""
+        reference = self.background.reference
+        if reference is None:
+            return self.update_magnitudes(normalised_magnitudes(cir), usable_mask)
+        if fp_index is None:
+            raise ValueError("a residual background (with a reference) needs each superframe's FP_INDEX")
+        self._aligned = align_reports(cir, fp_index, self.background.first_path_tap)
+        return self.update_magnitudes(residual_magnitudes(self._aligned, reference), usable_mask)
 
     def update_magnitudes(self, mag: np.ndarray, usable_mask: np.ndarray | None = None) -> PresenceState:
-        """The same, from `normalised_magnitudes(cir)` (computed once for several consumers)."""
+        """The same, from `normalised_magnitudes(cir)` (computed once for several consumers), or
+        from the residual magnitudes `update` computes for a residual background."""
         s = self.settings
         if usable_mask is not None and (usable := np.count_nonzero(usable_mask)) < len(usable_mask):
             if 2 * usable <= len(usable_mask):
@@ -270,8 +345,6 @@ class PresenceDetector:
                 # they would outvote the links that see someone; this superframe tells nothing
                 return PresenceState(self.present, self.score / s.enter_score, False)
             mag = np.where(np.asarray(usable_mask)[:, None], mag, self.background.mean)  # a lost link: no evidence
-        if self.learning:
-            self._track_noise(mag)
         slot = self._n % s.window_frames
         self._sum += mag - self._frames[slot]
         self._frames[slot] = mag
@@ -281,9 +354,11 @@ class PresenceDetector:
         if self._n < s.window_frames:
             return PresenceState(self.present, self.score / s.enter_score, False)
         m = np.divide(self._sum, s.window_frames, out=self._window_mean, casting="same_kind")
-        score = float(self.background.score(m))
+        score = float(self.background.score(m, s.link_quantile))
         self.score = score
         hslot = self._n % self._lag_frames
+        if self.learning and self._n >= s.window_frames + self._lag_frames:
+            self._track_spread(m, self._history[hslot])  # the window `motion_lag_s` ago
         # the motion test only matters while someone is there (the static-room check), so it is
         # computed after the entry/exit decision and only then; the window mean seen `lag` ago
         # is still in `_history[hslot]` until it is overwritten below
@@ -298,15 +373,14 @@ class PresenceDetector:
             return True
         return median_of_links(self.background.link_z2(m - lagged)) > self.settings.motion_score
 
-    def _track_noise(self, mag: np.ndarray) -> None:
-        """Until a background exists: the spread of a window's mean from the receiver noise."""
-        if self._previous is not None:
-            self._noise_n += 1
-            w = 1.0 / min(self._noise_n, self.rate_hz * 10.0)
-            self._noise_var += w * (0.5 * (mag - self._previous) ** 2 - self._noise_var)
-            var = np.maximum(self._noise_var / self.settings.window_frames, SD_FLOOR**2)
-            self.background.var[:] = var
-        self._previous = mag
+    def _track_spread(self, m: np.ndarray, earlier: np.ndarray) -> None:
+        """Until a background exists: the spread of a window's mean, half the mean square change
+        from the window `motion_lag_s` before it (over the last 10 s). Consecutive superframes
+        would show only the receiver noise; a lively room's own motions last longer (issue 33)."""
+        self._noise_n += 1
+        w = 1.0 / min(self._noise_n, self.rate_hz * 10.0)
+        self._noise_var += w * (0.5 * (m - earlier) ** 2 - self._noise_var)
+        self.background.var[:] = np.maximum(self._noise_var, SD_FLOOR**2)
 
     def _step(self, score: float, m: np.ndarray, dt: float, lagged: np.ndarray | None) -> bool:
         s = self.settings
@@ -315,27 +389,37 @@ class PresenceDetector:
         was = self.present
         if not self.present and self._above_s >= s.enter_hold_s:
             self.present = True
-        elif self.present and self._below_s >= s.exit_hold_s:
+        elif self.present and self._below_s >= s.exit_hold_s and not self.learning:  # learning: occupied until learnt
             self.present = False
-        if not self.present:
+        residual = self.background.reference is not None and self._aligned is not None
+        if not self.present and score < s.exit_score:  # surely empty: a person not yet seen is not learnt
             bg = self.background
             bg.mean += self._alpha * (m - bg.mean)
             bg.var += self._alpha * ((m - bg.mean) ** 2 - bg.var)
             np.maximum(bg.var, SD_FLOOR**2, out=bg.var)
+            if residual:  # the empty room's own slow change (temperature, a chair moved) is followed
+                bg.reference += self._alpha * (self._aligned - bg.reference)
+        if not self.present:
             self._static_s = 0.0
         else:
             if self._moving(m, lagged):
                 self._static_s, self._static_sum, self._static_n = 0.0, 0.0, 0
+                self._static_aligned = 0.0
             else:
                 self._static_s += dt
                 self._static_sum = self._static_sum + m
                 self._static_n += 1
+                if residual:
+                    self._static_aligned = self._static_aligned + self._aligned
             if self._static_s >= s.rebaseline_after_s:  # a changed room, not a person: learn it
                 static_mean = self._static_sum / self._static_n
                 if not self.learning:  # what changed by itself will change again: leave it out
                     self.background.learn_nuisance(static_mean - self.background.mean, s)
-                self.background.mean[:] = static_mean
-                self._static_sum, self._static_n = 0.0, 0
+                if residual:  # the changed room is the new reference; its residuals are the empty room's again
+                    self.background.reference[:] = self._static_aligned / self._static_n
+                else:
+                    self.background.mean[:] = static_mean
+                self._static_sum, self._static_n, self._static_aligned = 0.0, 0, 0.0
                 self.learning = False
                 self.present = False
                 self._static_s = self._above_s = 0.0
@@ -346,13 +430,15 @@ class PresenceDetector:
 
 def detect(cir: np.ndarray, background: Background | None, settings: PresenceSettings | None = None, *,
            rate_hz: float = SUPERFRAME_RATE_HZ, usable_mask: np.ndarray | None = None,
-           ignore: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Offline: run the streaming detector over (N, L, T) CIRs -> (present (N,) bool, score (N,))."""
+           ignore: np.ndarray | None = None, fp_index: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Offline: run the streaming detector over (N, L, T) CIRs (and their (N, L) FP_INDEX, which a
+    residual background needs) -> (present (N,) bool, score (N,))."""
     det = PresenceDetector(background, settings, rate_hz=rate_hz, shape=cir.shape[1:], ignore=ignore)
     present = np.zeros(len(cir), bool)
     score = np.zeros(len(cir), np.float32)
     for i in range(len(cir)):
-        st = det.update(cir[i], None if usable_mask is None else usable_mask[i])
+        st = det.update(cir[i], None if usable_mask is None else usable_mask[i],
+                        None if fp_index is None else fp_index[i])
         present[i], score[i] = st.present, st.score
     return present, score
 

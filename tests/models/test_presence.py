@@ -26,6 +26,18 @@ from pcc.simulator import load_scenario, simulate_recording
 SETTINGS = PresenceSettings()
 
 
+def _fit(rec, frames: int = 400) -> Background:
+    """The residual background of a recording's first `frames` superframes (10 s), as measured."""
+    return Background.fit(rec.cir[:frames], SETTINGS.window_frames, fp_index=rec.extras["fp_index"][:frames])
+
+
+RESIDUAL = PresenceSettings.for_residual()
+
+
+def _detect(rec, background, start: int = 0, **kwargs):
+    return detect(rec.cir[start:], background, RESIDUAL, fp_index=rec.extras["fp_index"][start:], **kwargs)
+
+
 @pytest.fixture(scope="module")
 def room5():
     """Session 5 (moved cabinet, a door that swings every 90 s): an empty minute, then a walker
@@ -37,8 +49,7 @@ def room5():
 
 def test_entries_and_exits_within_a_second_with_a_measured_empty_room(room5):
     empty, walk = room5
-    background = Background.fit(empty.cir[:400], SETTINGS.window_frames)  # 10 s of empty room
-    present, _ = detect(walk.cir, background, SETTINGS)
+    present, _ = _detect(walk, _fit(empty))  # 10 s of empty room
     m = presence_metrics(walk.present, present)
     assert m["true_changes"] >= 2  # the walk does leave and come back
     assert m["missed_changes"] == 0 and m["max_delay_s"] <= 1.0, m
@@ -48,8 +59,7 @@ def test_entries_and_exits_within_a_second_with_a_measured_empty_room(room5):
 
 def test_an_empty_room_with_a_swinging_door_stays_empty(room5):
     empty, _ = room5
-    background = Background.fit(empty.cir[:400], SETTINGS.window_frames)
-    present, score = detect(empty.cir[400:], background, SETTINGS)
+    present, score = _detect(empty, _fit(empty), 400)
     assert not present.any() and np.percentile(score, 99) < 1.0
 
 
@@ -63,9 +73,9 @@ def test_without_a_background_the_first_static_spell_is_learnt(room5):
 
 def test_level_control_and_gains_do_not_count_as_presence(room5):
     empty, _ = room5
-    background = Background.fit(empty.cir[:400], SETTINGS.window_frames)
     gains = np.random.default_rng(0).uniform(0.5, 2.0, (len(empty.cir) - 400, 14, 1)).astype(np.float32)
-    present, _ = detect(empty.cir[400:] * gains, background, SETTINGS)  # every report rescaled
+    present, _ = detect(empty.cir[400:] * gains, _fit(empty), RESIDUAL,  # every report rescaled
+                        fp_index=empty.extras["fp_index"][400:])
     assert not present.any()
 
 
@@ -111,15 +121,15 @@ def swinging_door_room():
 
 def test_a_declared_door_swinging_by_itself_is_not_a_person(swinging_door_room):
     empty = swinging_door_room
-    background = Background.fit(empty.cir[:400], SETTINGS.window_frames)
+    background = _fit(empty)
     nobody = np.zeros(len(empty.cir) - 400, bool)
-    present, _ = detect(empty.cir[400:], background, SETTINGS)
+    present, _ = _detect(empty, background, 400)
     assert present.sum() / 40 >= 1.5  # the premise: undeclared, the swing reads as a person
     assert presence_metrics(nobody, present)["seconds_right"] < 1.0
     door = Polygon(load_scenario("office").door.swept_area())
     ignore = area_taps([door], _office_link_ends(), n_taps=90, first_path_tap=5)
     assert 0 < ignore.sum(axis=1).max() <= 0.2 * 90  # a few taps of every link, not the whole window
-    present, _ = detect(empty.cir[400:], background, SETTINGS, ignore=ignore)
+    present, _ = _detect(empty, background, 400, ignore=ignore)
     # declared, at most a blip (the door's energy still shifts every tap's level a little): no second wrong
     assert present.sum() / 40 <= 0.5
     assert presence_metrics(nobody, present)["seconds_right"] == 1.0
@@ -160,14 +170,43 @@ def test_a_superframe_with_most_links_lost_says_nothing(room5):
     """Lost links stand in the background's values; when they are most of the links they would
     outvote those that see the walker, so such a superframe leaves the state as it was."""
     empty, walk = room5
-    background = Background.fit(empty.cir[:400], SETTINGS.window_frames)
-    present, _ = detect(walk.cir, background, SETTINGS)
+    background = _fit(empty)
+    present, _ = _detect(walk, background)
     start = int(np.flatnonzero(present)[0]) + 80  # two seconds into the first presence
     assert present[start: start + 120].all()
     usable = np.ones((len(walk.cir), 14), bool)
     usable[start: start + 120, :9] = False  # nine of fourteen links lost for three seconds
-    still, _ = detect(walk.cir, background, SETTINGS, usable_mask=usable)
+    still, _ = _detect(walk, background, usable_mask=usable)
     assert still[start: start + 120].all()
     usable[start: start + 120, :9], usable[start: start + 120, 9:11] = True, False  # two lost: still scored
-    two_lost, _ = detect(walk.cir, background, SETTINGS, usable_mask=usable)
+    two_lost, _ = _detect(walk, background, usable_mask=usable)
     assert two_lost[start: start + 120].mean() > 0.9
+
+
+def test_in_the_lively_office_the_residual_background_still_sees_who_comes_and_goes():
+    """At the lively end (issue 33: curtain, fan, plant, a neighbour, the tail's moving share) the
+    magnitudes of an empty room move as much as a walker moves them; the residual of the aligned
+    reports against the empty room's does not (bench/test_presence.py: the whole figures)."""
+    empty = simulate_recording("office-lively", None, minutes=0.25, seed=24, pdr=False, session=4)
+    walk = simulate_recording("office-lively", "P2", minutes=1.5, seed=14, pdr=False, session=4, absent_fraction=0.4)
+    m = presence_metrics(walk.present, _detect(walk, _fit(empty, 400))[0])
+    # six true changes; the one the hysteresis rightly lets pass is an absence of 0.5 s at 38 s
+    assert m["true_changes"] == 6 and m["missed_changes"] <= 1 and m["max_delay_s"] <= 1.0, m
+    assert m["seconds_right"] >= 0.95, m
+    magnitudes = Background.fit(empty.cir[:400], SETTINGS.window_frames)  # the detector before issue 33
+    before = presence_metrics(walk.present, detect(walk.cir, magnitudes, SETTINGS)[0])
+    assert before["seconds_right"] < m["seconds_right"]
+
+
+def test_a_residual_background_needs_fp_index_and_keeps_its_reference(tmp_path, room5):
+    empty, _ = room5
+    background = _fit(empty)
+    assert background.reference is not None and background.reference.shape == (14, 90)
+    with pytest.raises(ValueError, match="FP_INDEX"):
+        PresenceDetector(background, SETTINGS).update(empty.cir[0])
+    background.save(tmp_path / "bg.npz")
+    loaded = Background.load(tmp_path / "bg.npz")
+    np.testing.assert_array_equal(loaded.reference, background.reference)
+    assert loaded.first_path_tap == background.first_path_tap
+    # without FP_INDEX the background is one of magnitudes, as before
+    assert Background.fit(empty.cir[:400], SETTINGS.window_frames).reference is None
