@@ -77,7 +77,7 @@ class PresenceSettings:
     nuisance_z2: float = 9.0  # a tap that moved this far (z2) at a re-learning changes by itself ...
     nuisance_spread_taps: int = 3  # ... and so do its neighbours (a swinging door sweeps its delay)
     nuisance_max_fraction: float = 0.25  # of a link's taps at most are left out of its score
-    link_quantile: float = 0.5  # the score is this quantile over links of their mean z2 (0.5: the median)
+    link_quantile: float = 0.5  # score and motion test: this quantile over links of their mean z2 (0.5: the median)
 
     def to_dict(self) -> dict:
         return dict(vars(self))
@@ -87,8 +87,10 @@ class PresenceSettings:
         """The constants for a residual background (`Background.reference`; issue 33). Its
         residuals are each link's own empty-room spread, so the links of an empty room score
         alike, and the 3rd quartile over links counts a person whom a quarter of the links see
-        (a slight walker at the lively end is one, bench/test_presence.py); the thresholds
-        move up with it (the empty room's 3rd quartile is higher than its median)."""
+        (a slight walker at the lively end is one, bench/test_presence.py), for the score and
+        for the motion test (else a slow walker looks static and is learnt as the room after
+        `rebaseline_after_s`, taps and all); the thresholds move up with it (the empty room's
+        3rd quartile is higher than its median)."""
         return cls(link_quantile=0.75, enter_score=1.8, exit_score=1.5)
 
 
@@ -274,9 +276,14 @@ class PresenceDetector:
                  shape: tuple[int, int] | None = None, ignore: np.ndarray | None = None) -> None:
         """`background` None: no empty room known yet. The detector then says occupied (the safe
         answer) and learns the room once it has been static for `rebaseline_after_s`, with the
-        spread of each tap estimated from how much a window's mean changes over `motion_lag_s`. `ignore` (L, T) bool: taps the installer said
-        change by themselves (`area_taps`), left out of the score whatever background is used."""
-        self.settings = s = settings or PresenceSettings()
+        spread of each tap estimated from the receiver noise (half the mean square change between
+        consecutive superframes, over the window).
+        `ignore` (L, T) bool: taps the installer said change by themselves (`area_taps`), left out
+        of the score whatever background is used. `settings` None: the constants follow the
+        background's kind (`PresenceSettings.for_residual()` for a residual one), also when
+        `set_background` changes it."""
+        self._given_settings = settings
+        self.settings = s = settings or self._settings_for(background)
         if background is None and shape is None:
             raise ValueError("a detector without a background needs the (links, taps) shape")
         n_links, n_taps = background.mean.shape if background is not None else shape
@@ -287,6 +294,7 @@ class PresenceDetector:
         self.ignore = None if ignore is None else np.asarray(ignore, bool)
         self.background = self._with_ignored(background.copy())
         self.rate_hz = float(rate_hz)
+        self._previous: np.ndarray | None = None
         self._noise_var = np.zeros((n_links, n_taps), np.float64)
         self._noise_n = 0
         self._frames = np.zeros((s.window_frames, n_links, n_taps), np.float32)
@@ -308,9 +316,16 @@ class PresenceDetector:
         self.rebaselines = 0
         self.background_age_s = 0.0  # since the background was last (re)learnt from scratch
 
+    @staticmethod
+    def _settings_for(background: Background | None) -> PresenceSettings:
+        residual = background is not None and background.reference is not None
+        return PresenceSettings.for_residual() if residual else PresenceSettings()
+
     def set_background(self, background: Background) -> None:
         """An empty room measured on purpose (the installer left the room): use it from now on. The
         taps known to change by themselves stay left out (a door keeps swinging after a capture)."""
+        if self._given_settings is None:  # the same windows and times; the score's constants follow its kind
+            self.settings = self._settings_for(background)
         self.background = self._with_ignored(background.copy(), self.background.nuisance)
         self.learning = False
         self.background_age_s = 0.0
@@ -345,6 +360,8 @@ class PresenceDetector:
                 # they would outvote the links that see someone; this superframe tells nothing
                 return PresenceState(self.present, self.score / s.enter_score, False)
             mag = np.where(np.asarray(usable_mask)[:, None], mag, self.background.mean)  # a lost link: no evidence
+        if self.learning:
+            self._track_noise(mag)
         slot = self._n % s.window_frames
         self._sum += mag - self._frames[slot]
         self._frames[slot] = mag
@@ -357,8 +374,6 @@ class PresenceDetector:
         score = float(self.background.score(m, s.link_quantile))
         self.score = score
         hslot = self._n % self._lag_frames
-        if self.learning and self._n >= s.window_frames + self._lag_frames:
-            self._track_spread(m, self._history[hslot])  # the window `motion_lag_s` ago
         # the motion test only matters while someone is there (the static-room check), so it is
         # computed after the entry/exit decision and only then; the window mean seen `lag` ago
         # is still in `_history[hslot]` until it is overwritten below
@@ -371,16 +386,20 @@ class PresenceDetector:
         """Has the room changed between the window `motion_lag_s` ago and this one?"""
         if lagged is None:
             return True
-        return median_of_links(self.background.link_z2(m - lagged)) > self.settings.motion_score
+        return quantile_of_links(self.background.link_z2(m - lagged), self.settings.link_quantile) > self.settings.motion_score
 
-    def _track_spread(self, m: np.ndarray, earlier: np.ndarray) -> None:
-        """Until a background exists: the spread of a window's mean, half the mean square change
-        from the window `motion_lag_s` before it (over the last 10 s). Consecutive superframes
-        would show only the receiver noise; a lively room's own motions last longer (issue 33)."""
-        self._noise_n += 1
-        w = 1.0 / min(self._noise_n, self.rate_hz * 10.0)
-        self._noise_var += w * (0.5 * (m - earlier) ** 2 - self._noise_var)
-        self.background.var[:] = np.maximum(self._noise_var, SD_FLOOR**2)
+    def _track_noise(self, mag: np.ndarray) -> None:
+        """Until a background exists: the spread of a window's mean from the receiver noise (half
+        the mean square change between consecutive superframes). A lively room's own motions
+        (issue 33) change the windows more than that, so it never looks static and stays
+        occupied, the safe answer, until an empty room is measured."""
+        if self._previous is not None:
+            self._noise_n += 1
+            w = 1.0 / min(self._noise_n, self.rate_hz * 10.0)
+            self._noise_var += w * (0.5 * (mag - self._previous) ** 2 - self._noise_var)
+            var = np.maximum(self._noise_var / self.settings.window_frames, SD_FLOOR**2)
+            self.background.var[:] = var
+        self._previous = mag
 
     def _step(self, score: float, m: np.ndarray, dt: float, lagged: np.ndarray | None) -> bool:
         s = self.settings

@@ -85,6 +85,7 @@ class RoomMonitor:
         """`ignore` (L, T) bool: taps left out of the presence score (`ignored_taps`);
         `chart_background`: the complex empty room, fed while `chart_background_wanted`."""
         self.rate_hz = rate_hz
+        self.first_path_tap = chart_background.first_path_tap if chart_background is not None else 5
         self.chart_background = chart_background
         self.chart_background_wanted = False  # set while a complex_residual model serves
         self.background_path = background_path
@@ -114,16 +115,19 @@ class RoomMonitor:
     def update(self, epoch: Epoch) -> PresenceState:
         mag = normalised_magnitudes(epoch.cir)
         self._track_room(mag)
+        fp_index = epoch.diag["fp_index"]
         capturing = self._capture_frames is not None  # read without the lock: set by one call, rarely
         if capturing:
             with self._lock:
                 capturing = self._capture_frames is not None
                 if capturing:  # the operator keeps the room empty meanwhile
-                    self._capture_frames.append(mag)
+                    self._capture_frames.append((epoch.cir.copy(), fp_index.copy()))
                     if len(self._capture_frames) >= self._capture_needed:
                         self._finish_capture()
         if capturing:
             state = PresenceState(False, 0.0, False)
+        elif self.detector.background.reference is not None:  # a measured room: its residuals (issue 33)
+            state = self.detector.update(epoch.cir, epoch.usable_mask, fp_index)
         else:
             state = self.detector.update_magnitudes(mag, epoch.usable_mask)
         chart_bg = self.chart_background
@@ -159,12 +163,12 @@ class RoomMonitor:
             return self._capture_done
 
     def _finish_capture(self) -> None:
-        frames = np.stack(self._capture_frames)
+        cir = np.stack([c for c, _ in self._capture_frames])
+        fp_index = np.stack([f for _, f in self._capture_frames])
         self._capture_frames = None
-        w = self.detector.settings.window_frames
-        cs = np.concatenate([np.zeros((1,) + frames.shape[1:]), np.cumsum(frames, axis=0, dtype=np.float64)])
-        m = (cs[w:] - cs[:-w]) / w
-        background = Background(mean=m.mean(axis=0).astype(np.float32), var=np.maximum(m.var(axis=0), 1e-8).astype(np.float32))
+        # with FP_INDEX, a residual background: presence holds in a lively room (runtime/presence.py)
+        background = Background.fit(cir, self.detector.settings.window_frames, fp_index=fp_index,
+                                    first_path_tap=self.first_path_tap)
         self.detector.set_background(background)
         self.detector.present = False
         if self.chart_background is not None:

@@ -64,11 +64,15 @@ def test_an_empty_room_with_a_swinging_door_stays_empty(room5):
 
 
 def test_without_a_background_the_first_static_spell_is_learnt(room5):
-    empty, _ = room5
-    present, _ = detect(empty.cir, None, SETTINGS)
+    still = simulate_recording("office", None, minutes=0.5, seed=21, pdr=False, session=5, liveliness=0.0)
+    present, _ = detect(still.cir, None, SETTINGS)
     learnt_after_s = np.flatnonzero(~present)[0] / 40.0
     assert learnt_after_s <= SETTINGS.rebaseline_after_s + SETTINGS.motion_lag_s + 2.0
     assert not present[int(learnt_after_s * 40):].any()
+    # a lively room (the office's default) never looks static to the receiver-noise spread: it
+    # stays occupied, the safe answer, until its empty room is measured
+    empty, _ = room5
+    assert detect(empty.cir[:1200], None, SETTINGS)[0].all()
 
 
 def test_level_control_and_gains_do_not_count_as_presence(room5):

@@ -46,8 +46,19 @@ def test_occupancy_through_the_gateway_with_a_measured_empty_room(walk_with_empt
     assert summary["chart_background"] in ("captured", "learnt") and summary["mae_m"] <= 0.35, summary
 
 
-def test_without_an_empty_room_the_detector_learns_the_first_static_spell(walk_with_empty_interval):
-    r = pcc("replay", str(walk_with_empty_interval), "--speed", "max", "--quiet")
+@pytest.fixture(scope="module")
+def still_walk_with_empty_interval(tmp_path_factory) -> Path:
+    """The same minute in a still room (liveliness 0): a lively one never looks static to a
+    detector without an empty room, which then says occupied throughout (runtime/presence.py)."""
+    path = tmp_path_factory.mktemp("presence") / "p1-absences-still.h5"
+    r = pcc("simulate", "--out", str(path), "--person", "P1", "--minutes", "1", "--seed", "19", "--session", "2",
+            "--absent-fraction", "0.4", "--no-pdr", "--quiet", "--liveliness", "0")
+    assert r.returncode == 0, r.stderr
+    return path
+
+
+def test_without_an_empty_room_the_detector_learns_the_first_static_spell(still_walk_with_empty_interval):
+    r = pcc("replay", str(still_walk_with_empty_interval), "--speed", "max", "--quiet")
     assert r.returncode == 0, r.stderr
     summary = json.loads(r.stdout.strip().splitlines()[-1])
     # the first ~12 s are reported occupied (the safe answer) until the room is learnt; then right
