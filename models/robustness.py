@@ -80,21 +80,24 @@ def _simulate_cached(out: Path, scenario, person: str, minutes: float, seed: int
     return out
 
 
-def simulate_change(out: Path, kind: str | None, person: str, minutes: float, seed: int, *, session: int = 0, others: int = 0) -> Path:
+def simulate_change(out: Path, kind: str | None, person: str, minutes: float, seed: int, *, session: int = 0, others: int = 0,
+                    base: str = "office") -> Path:
     """Write a test recording (cached: an existing file is kept). kind None: the reference room
-    in `session` with `others` walkers; otherwise `change_scenario(kind)`."""
-    scen = "office"
+    (`base`: a scenario, e.g. `office-lively`) in `session` with `others` walkers; otherwise
+    `change_scenario(kind, base)`."""
+    scen = base
     if kind is not None:
-        scen, session, others = change_scenario(kind)
+        scen, session, others = change_scenario(kind, base)
     return _simulate_cached(out, scen, person, minutes, seed, session=session, others=others, pdr=True)
 
 
-def simulate_empty_room(out: Path, kind: str | None, *, session: int = 0, minutes: float = 1.0, seed: int = 100) -> Path:
-    """The test room of `kind` (or the reference room in `session`) with nobody in it: what the
-    gateway captures there (cached). The `person` kind's empty room has no walker at all."""
-    scen = "office"
+def simulate_empty_room(out: Path, kind: str | None, *, session: int = 0, minutes: float = 1.0, seed: int = 100,
+                        base: str = "office") -> Path:
+    """The test room of `kind` (or the reference room `base` in `session`) with nobody in it: what
+    the gateway captures there (cached). The `person` kind's empty room has no walker at all."""
+    scen = base
     if kind is not None:
-        scen, session, _ = change_scenario(kind)
+        scen, session, _ = change_scenario(kind, base)
     return _simulate_cached(out, scen, "none", minutes, seed, session=session, others=0, pdr=False)
 
 
