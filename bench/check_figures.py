@@ -77,24 +77,28 @@ def _calibration(row: str) -> Callable[[Path], float]:
 
 
 @cache
-def _recording(work: Path, person: str, seed: int, minutes: float) -> Path:
-    """The test recordings `models/make_model.sh` evaluates on (same person, seed, length)."""
-    path = work / f"{person}-{seed}-{minutes}.h5"
+def _recording(work: Path, person: str, seed: int, minutes: float, scenario: str = "office") -> Path:
+    """The test recordings `models/make_model.sh` evaluates on (same person, seed, length), in the
+    office or another scenario (`office-lively`: issue 33's lively end)."""
+    path = work / f"{scenario}-{person}-{seed}-{minutes}.h5"
     if not path.exists():
         _run([*PCC, "simulate", "--out", str(path), "--person", person, "--minutes", str(minutes), "--seed", str(seed),
-              "--quiet"], work)
+              "--scenario", scenario, "--quiet"], work)
     return path
 
 
 @cache
-def _evaluate(work: Path, person: str, seed: int) -> dict:
+def _evaluate(work: Path, person: str, seed: int, scenario: str = "office") -> dict:
+    """`pcc evaluate` of the shipped model; outside the training room with that room's own empty
+    room (one simulated minute, seed 100), as the gateway subtracts once it has captured it."""
+    room = [] if scenario == "office" else ["--empty-room", str(_recording(work, "none", 100, 1.0, scenario))]
     out = _run([*PCC, "evaluate", "--model", str(ROOT / "models" / "pretrained"),
-                "--data", str(_recording(work, person, seed, 5.0))], work)
+                "--data", str(_recording(work, person, seed, 5.0, scenario)), *room], work)
     return json.loads(out.strip().splitlines()[-1])
 
 
-def _shipped(person: str, seed: int, key: str) -> Callable[[Path], float]:
-    return lambda work: float(_evaluate(work, person, seed)[key])
+def _shipped(person: str, seed: int, key: str, scenario: str = "office") -> Callable[[Path], float]:
+    return lambda work: float(_evaluate(work, person, seed, scenario)[key])
 
 
 FIGURES = [
@@ -113,6 +117,10 @@ FIGURES = [
            _shipped("P2", 2, "mae_m"), abs_tol=0.01),
     Figure("shipped model CE90, P2", r"\| PCC, shipped `lite` model \([^)]*\) \| P2 \| [\d.]+[^|]*\| ([\d.]+)[ (]",
            _shipped("P2", 2, "ce90_m"), abs_tol=0.02),
+    Figure("shipped model MAE, lively office, P1", r"\| shipped model, the lively office \([^)]*\) \| P1 / P2 \| ([\d.]+) /",
+           _shipped("P1", 1, "mae_m", "office-lively"), abs_tol=0.01),
+    Figure("shipped model MAE, lively office, P2", r"\| shipped model, the lively office \([^)]*\) \| P1 / P2 \| [\d.]+ / ([\d.]+) \|",
+           _shipped("P2", 2, "mae_m", "office-lively"), abs_tol=0.01),
 ]
 
 

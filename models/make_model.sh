@@ -10,7 +10,8 @@
 # on P0, evaluate both on P1 and P2 through ONNX, copy the PCC model to models/pretrained/.
 # 20-45 minutes on two CPU cores (PCC 13 min alone, 36 min beside another training; fp 4-7 min; the rest simulation and evaluation).
 # Environment overrides: WORK (scratch folder, default build/model), TRAIN_MINUTES (P0 length),
-# TEST_MINUTES, EPOCHS, FP_EPOCHS, MAX_MINUTES, THREADS, LR, SHIP, PCC, RECIPE (the PCC model's robustness
+# TEST_MINUTES, EPOCHS, FP_EPOCHS, MAX_MINUTES, THREADS, LR, SHIP, PCC, SCENARIO (the simulated room of every
+# recording: office, or office-lively for issue 33's lively end), RECIPE (the PCC model's robustness
 # options, models/README.md "Robustness"; the fp baseline keeps the plain preprocessing). Recordings are reused when a file of the same
 # person, length and seed exists in WORK: delete WORK after a change to the simulator.
 set -euo pipefail
@@ -27,13 +28,14 @@ THREADS=${THREADS:-1}
 LR=${LR:-1e-3}
 RECIPE=${RECIPE:---batch-size 32 --normalise complex_residual --empty-room $WORK/none.h5}
 SHIP=${SHIP:-1}  # 0: leave models/pretrained alone (other recipes, e.g. TRAIN_MINUTES=20)
+SCENARIO=${SCENARIO:-office}
 mkdir -p "$WORK"
 
 simulate() {  # person seed minutes -> $WORK/<person>.h5 (a link to the file named by all three)
     local out="$WORK/$1-$3min-seed$2.h5"
     if [[ ! -s "$out" ]]; then
         echo "== simulate $1 ($3 min, seed $2) -> $out" >&2
-        "$PCC" simulate --out "$out" --person "$1" --minutes "$3" --seed "$2" --quiet
+        "$PCC" simulate --out "$out" --person "$1" --minutes "$3" --seed "$2" --scenario "$SCENARIO" --quiet
     fi
     ln -sf "$(basename "$out")" "$WORK/$1.h5"
 }
