@@ -17,6 +17,20 @@ that moved. Each link's
 profile is divided by its own energy first, so the receiver's per-packet level control and a
 node's gain drift do not count as presence.
 
+In a lively room (issue 33: a curtain, a fan, the diffuse tail's moving share, people beyond a
+wall) the level-normalised magnitudes move by themselves as much as a person moves them, and
+mostly because each report's sub-tap alignment differs: the spread of the empty room then hides
+the person. Given the reports' FP_INDEX, the background also keeps the empty room's mean
+*aligned complex* report (`Background.reference`, `pcc.runtime.background.align_reports`: the
+first path put on its tap, its phase turned to zero, unit energy per link), and the detector's
+input becomes the residual magnitude |aligned - reference| of every tap: what the empty room
+does not produce, in units of what it does (the same mean, spread and z2 as above), scored with
+`PresenceSettings.for_residual()` (the 3rd quartile over links instead of the median). It costs
+one alignment per superframe (two FFTs per link) and needs FP_INDEX; without one (`update_magnitudes`,
+or a background learnt without FP_INDEX) the detector works on magnitudes as before. The
+background follows the room while it is surely empty (score below `exit_score`), so a person not
+yet seen is not learnt as the room.
+
 States follow the score with hysteresis: occupied once the score stays above `enter_score` for
 `enter_hold_s`, empty once it stays below `exit_score` for `exit_hold_s` (no flapping around one
 threshold). The background is kept up to date while the room is empty (an exponential average
@@ -47,7 +61,8 @@ import numpy as np
 import shapely
 from shapely.geometry import Polygon
 
-from pcc.constants import BANDWIDTH_HZ, SPEED_OF_LIGHT_MPS, SUPERFRAME_RATE_HZ, TAP_PERIOD_NS
+from pcc.constants import BANDWIDTH_HZ, FIRST_PATH_TAP, SPEED_OF_LIGHT_MPS, SUPERFRAME_RATE_HZ, TAP_PERIOD_NS
+from pcc.runtime.background import align_reports
 from pcc.runtime.preprocessing import link_unit_energy
 
 SD_FLOOR = 1e-4  # of a level-normalised tap: keeps a tap that never varied from dividing by zero
@@ -59,6 +74,9 @@ AREA_HEIGHT_M = 1.0  # ... at this height: the middle of a door leaf, of a stand
 #: while the room is "empty", whether it moves beyond the noise is asked every this many superframes
 #: (the share of a 10 s window needs no more than 10 a second)
 MOVING_EMPTY_EVERY = 4
+#: learning with FP_INDEX: the residuals are taken against the aligned reports' running mean over
+#: about this long (a walker moves on in it, a still room stays on it)
+LEARN_REFERENCE_TAU_S = 2.0
 
 
 @dataclass(frozen=True)
@@ -86,14 +104,39 @@ class PresenceSettings:
     moving_empty_s: float = 3.0  # "empty" but moving beyond the noise this long of ...
     moving_window_s: float = 10.0  # ... the last this many seconds: the background misses someone
     moving_hold_s: float = 0.5  # without an empty room: moving beyond the noise this long is someone there
+    link_quantile: float = 0.5  # score and motion test: this quantile over links of their mean z2 (0.5: the median)
 
     def to_dict(self) -> dict:
         return dict(vars(self))
+
+    @classmethod
+    def for_residual(cls) -> PresenceSettings:
+        """The constants for a residual background (`Background.reference`; issue 33). Its
+        residuals are each link's own empty-room spread, so the links of an empty room score
+        alike, and the 3rd quartile over links counts a person whom a quarter of the links see
+        (a slight walker at the lively end is one, bench/test_presence.py), for the score and
+        for the motion test (else a slow walker looks static and is learnt as the room after
+        `rebaseline_after_s`, taps and all); the thresholds move up with it (the empty room's
+        3rd quartile is higher than its median)."""
+        return cls(link_quantile=0.75, enter_score=1.8, exit_score=1.5,
+                   # the room's own motions (a curtain, a fan, the tail's moving share) are faster
+                   # than a body's but still slower than one superframe: an empty room's residuals
+                   # vary 1.7-1.9x the receiver noise in the office, 2.6-2.9x at its lively end, a
+                   # walker's 3.4-6x (docs/presence.md "Lively rooms")
+                   # (docs/presence.md "Lively rooms"); the windows' motion crosses that now and then
+                   # in a lively empty room, so moving takes a second in a row to count
+                   empty_variation_max=3.2, empty_motion_max=3.6, moving_hold_s=1.0)
 
 
 def normalised_magnitudes(cir: np.ndarray) -> np.ndarray:
     """(..., L, T) complex -> float32 magnitudes with each link's window of unit energy."""
     return link_unit_energy(np.abs(cir))
+
+
+def residual_magnitudes(aligned: np.ndarray, reference: np.ndarray) -> np.ndarray:
+    """(..., L, T) aligned reports and the empty room's mean aligned report -> float32 residual
+    magnitudes |aligned - reference|: the presence input of a background with a `reference`."""
+    return np.abs(aligned - reference).astype(np.float32)
 
 
 def windowed_means(mag: np.ndarray, window_frames: int) -> np.ndarray:
@@ -112,15 +155,24 @@ def median_of_links(per_link: np.ndarray) -> np.ndarray | float:
     return float(ordered[n // 2]) if n % 2 else float(0.5 * (ordered[n // 2 - 1] + ordered[n // 2]))
 
 
-def upper_quartile_of_links(per_link: np.ndarray) -> float:
-    """The 75th percentile over links (linear interpolation, as np.percentile, at a tenth of its
-    cost for 14 values): a walker moves a few links a lot, the receiver noise all of them a
-    little, so the upper quartile separates them where the median would not."""
+def quantile_of_links(per_link: np.ndarray, q: float) -> np.ndarray | float:
+    """The q-quantile over the last axis, linearly interpolated as np.quantile (0.5: the median,
+    `median_of_links`); for one superframe's few links a sort is much faster."""
+    if q == 0.5:
+        return median_of_links(per_link)
+    if per_link.ndim > 1:
+        return np.quantile(per_link, q, axis=-1)
     ordered = np.sort(np.asarray(per_link, np.float64))
-    pos = 0.75 * (len(ordered) - 1)
+    pos = q * (len(ordered) - 1)
     lo = int(pos)
     hi = min(lo + 1, len(ordered) - 1)
     return float(ordered[lo] + (pos - lo) * (ordered[hi] - ordered[lo]))
+
+
+def upper_quartile_of_links(per_link: np.ndarray) -> float:
+    """The 75th percentile over links: a walker moves a few links a lot, the receiver noise all of
+    them a little, so the upper quartile separates them where the median would not."""
+    return float(quantile_of_links(np.asarray(per_link, np.float64), 0.75))
 
 
 def consecutive_noise_var(mag: np.ndarray, fresh: np.ndarray | None = None) -> np.ndarray:
@@ -175,6 +227,17 @@ def check_empty_room(mag: np.ndarray, settings: PresenceSettings, *, rate_hz: fl
                        f"(at most {settings.empty_motion_max:g}x)")
     return EmptyRoomCheck(round(variation, 3), None if motion is None else round(motion, 3),
                           "; ".join(reasons) or None)
+
+
+def fit_empty_room(cir: np.ndarray, fp_index: np.ndarray, settings: PresenceSettings, *,
+                   first_path_tap: int = FIRST_PATH_TAP, rate_hz: float = SUPERFRAME_RATE_HZ,
+                   fresh: np.ndarray | None = None, ignore: np.ndarray | None = None) -> tuple[Background, EmptyRoomCheck]:
+    """A capture of the empty room, (N, L, T) CIRs and their (N, L) FP_INDEX -> its residual
+    background, and whether it looks like an empty room: judged on the same residuals (the aligned
+    reports against their own mean) that the detector will score, with `settings`' limits."""
+    background = Background.fit(cir, settings.window_frames, fp_index=fp_index, first_path_tap=first_path_tap)
+    features = residual_magnitudes(align_reports(cir, fp_index, first_path_tap), background.reference)
+    return background, check_empty_room(features, settings, rate_hz=rate_hz, fresh=fresh, ignore=ignore)
 
 
 def _tap_weights(ignore: np.ndarray | None, shape) -> np.ndarray | None:
@@ -232,6 +295,10 @@ class Background:
     #: (L, T) bool: taps something moving by itself reaches (a door that swings by itself, a
     #: curtain), declared (`area_taps`) or learnt at a re-learning; None when there are none
     nuisance: np.ndarray | None = None
+    #: (L, T) complex128: the empty room's mean aligned report; when set, `mean` and `var` are
+    #: those of the residual magnitudes |aligned - reference| (module docstring), else of magnitudes
+    reference: np.ndarray | None = None
+    first_path_tap: int = FIRST_PATH_TAP  # where the reports' first path sits (the alignment puts it there)
 
     def __post_init__(self) -> None:
         self.set_nuisance(self.nuisance)
@@ -242,20 +309,31 @@ class Background:
         self._tap_weight = _tap_weights(self.nuisance, self.mean.shape)
 
     def copy(self) -> Background:
-        return Background(self.mean.copy(), self.var.copy(), None if self.nuisance is None else self.nuisance.copy())
+        return Background(self.mean.copy(), self.var.copy(), None if self.nuisance is None else self.nuisance.copy(),
+                          None if self.reference is None else self.reference.copy(), self.first_path_tap)
 
     @classmethod
-    def fit(cls, cir: np.ndarray, window_frames: int) -> Background:
-        """From (N, L, T) CIRs of an empty room (N well above `window_frames`)."""
-        m = windowed_means(normalised_magnitudes(cir), window_frames)
-        if len(m) < 2:
+    def fit(cls, cir: np.ndarray, window_frames: int, fp_index: np.ndarray | None = None,
+            first_path_tap: int = FIRST_PATH_TAP) -> Background:
+        """From (N, L, T) CIRs of an empty room (N well above `window_frames`); with their (N, L)
+        FP_INDEX, a residual background (the aligned mean report and the residuals' statistics)."""
+        if len(cir) <= window_frames:
             raise ValueError(f"an empty-room background needs more than {window_frames} superframes, got {len(cir)}")
-        return cls(mean=m.mean(axis=0), var=np.maximum(m.var(axis=0), SD_FLOOR**2))
+        reference = None
+        if fp_index is None:
+            features = normalised_magnitudes(cir)
+        else:
+            aligned = align_reports(cir, fp_index, first_path_tap)
+            reference = aligned.mean(axis=0)
+            features = residual_magnitudes(aligned, reference)
+        m = windowed_means(features, window_frames)
+        return cls(mean=m.mean(axis=0), var=np.maximum(m.var(axis=0), SD_FLOOR**2), reference=reference,
+                   first_path_tap=int(first_path_tap))
 
-    def score(self, m: np.ndarray) -> np.ndarray:
-        """Median over links of the mean z2 over taps (the nuisance taps left out), for (..., L, T)
-        windowed means."""
-        return median_of_links(self.link_z2(m - self.mean))
+    def score(self, m: np.ndarray, link_quantile: float = 0.5) -> np.ndarray:
+        """Median (or another quantile) over links of the mean z2 over taps (the nuisance taps
+        left out), for (..., L, T) windowed means."""
+        return quantile_of_links(self.link_z2(m - self.mean), link_quantile)
 
     def link_mean(self, x: np.ndarray) -> np.ndarray:
         """(..., L, T) -> (..., L): each link's mean over its taps that count."""
@@ -287,14 +365,18 @@ class Background:
 
     def save(self, path) -> None:
         extra = {} if self.nuisance is None else {"nuisance": self.nuisance}
+        if self.reference is not None:
+            extra.update(reference=self.reference, first_path_tap=np.int64(self.first_path_tap))
         np.savez(path, mean=self.mean, var=self.var, **extra)
 
     @classmethod
     def load(cls, path) -> Background:
         with np.load(path) as data:
             nuisance = np.asarray(data["nuisance"], bool) if "nuisance" in data.files else None
+            reference = np.asarray(data["reference"], np.complex128) if "reference" in data.files else None
+            fpt = int(data["first_path_tap"]) if "first_path_tap" in data.files else FIRST_PATH_TAP
             return cls(mean=np.asarray(data["mean"], np.float32), var=np.asarray(data["var"], np.float32),
-                       nuisance=nuisance)
+                       nuisance=nuisance, reference=reference, first_path_tap=fpt)
 
 
 @dataclass(frozen=True)
@@ -315,8 +397,11 @@ class PresenceDetector:
         as the empty room), with the spread of each tap estimated from the receiver noise. `ignore`
         (L, T) bool: taps the installer said change by themselves (`area_taps`), left out of the
         score whatever background is used. A background given here is held to the receiver noise
-        once `check_after_s` of it is measured (`relearn` when it fails)."""
-        self.settings = s = settings or PresenceSettings()
+        once `check_after_s` of it is measured (`relearn` when it fails). `settings` None: the
+        constants follow the background's kind (`PresenceSettings.for_residual()` for a residual
+        one), also when `set_background` or `relearn` changes it."""
+        self._given_settings = settings
+        self.settings = s = settings or self._settings_for(background)
         if background is None and shape is None:
             raise ValueError("a detector without a background needs the (links, taps) shape")
         n_links, n_taps = background.mean.shape if background is not None else shape
@@ -349,6 +434,14 @@ class PresenceDetector:
         self._static_n = 0
         self.moving_empty = 0.0  # share of the last `moving_window_s` "empty" but moving beyond the noise
         self.variation: float | None = None  # the background's spread over the receiver noise (last check)
+        self._aligned: np.ndarray | None = None  # this superframe's aligned reports (residual background)
+        self._static_aligned: np.ndarray | float = 0.0  # their sum over the current static run
+        self._static_sq: np.ndarray | float = 0.0  # the windowed means' squares over the current static run
+        #: learning with FP_INDEX: the running mean aligned report the residuals are taken against
+        #: until an empty room is known (a blank background has no reference)
+        self._learn_reference: np.ndarray | None = None
+        self._learn_alpha = 1.0 / max(1.0, LEARN_REFERENCE_TAU_S * rate_hz)
+        self._learn_n = 0
         self.rebaselines = 0
         self.relearns = 0  # backgrounds given up because they did not fit the receiver noise
         self.problem: str | None = None  # why the last one was given up
@@ -357,26 +450,52 @@ class PresenceDetector:
     def _blank(self) -> Background:
         return Background(np.zeros(self.shape, np.float32), np.ones(self.shape, np.float32))
 
+    @staticmethod
+    def _settings_for(background: Background | None) -> PresenceSettings:
+        residual = background is not None and background.reference is not None
+        return PresenceSettings.for_residual() if residual else PresenceSettings()
+
+    def settings_for(self, background: Background | None) -> PresenceSettings:
+        """The constants this detector scores `background` with: those given, else its kind's
+        (the windows and times are the same for both kinds)."""
+        return self._given_settings or self._settings_for(background)
+
+    @property
+    def residual_settings(self) -> PresenceSettings:
+        """The constants for a residual background (an empty-room capture is judged by them)."""
+        return self._given_settings or PresenceSettings.for_residual()
+
+    def _follow_settings(self, background: Background | None) -> None:
+        self.settings = self.settings_for(background)
+
     def set_background(self, background: Background) -> None:
         """An empty room measured on purpose (the installer left the room): use it from now on. The
         taps known to change by themselves stay left out (a door keeps swinging after a capture)."""
+        self._follow_settings(background)
         self.background = self._with_ignored(background.copy(), self.background.nuisance)
         self.learning = False
         self.background_age_s = 0.0
         self.moving_empty = 0.0
         self._static_s, self._static_sum, self._static_n = 0.0, 0.0, 0
+        self._static_aligned, self._aligned, self._static_sq = 0.0, None, 0.0
+        self._learn_reference = None
+        self._previous = None  # the noise is measured on the new background's features from now on
 
     def relearn(self, reason: str) -> None:
         """Give the empty room up (it does not fit this room: `reason`) and learn a new one, as
         without one: not knowing until the room moves or is learnt. The taps known to move by
         themselves stay left out."""
+        self._follow_settings(None)
         self.background = self._with_ignored(self._blank(), self.background.nuisance)
+        self._previous = None
+        self._learn_reference = None
         if self._noise_n:
             self.background.var[:] = np.maximum(self._noise_var / self.settings.window_frames, SD_FLOOR**2)
         self.learning = True
         self.present = None
         self.moving_empty = 0.0
         self._static_s, self._static_sum, self._static_n = 0.0, 0.0, 0
+        self._static_aligned, self._aligned = 0.0, None
         self._above_s = self._below_s = 0.0
         self.relearns += 1
         self.problem = reason
@@ -388,13 +507,32 @@ class PresenceDetector:
         background.set_nuisance(np.logical_or.reduce(masks) if masks else None)
         return background
 
-    def update(self, cir: np.ndarray, usable_mask: np.ndarray | None = None) -> PresenceState:
-        return self.update_magnitudes(normalised_magnitudes(cir), usable_mask)
+    def update(self, cir: np.ndarray, usable_mask: np.ndarray | None = None,
+               fp_index: np.ndarray | None = None, fresh_mask: np.ndarray | None = None) -> PresenceState:
+        """One superframe's (L, T) complex reports (and their (L,) FP_INDEX, which a residual
+        background needs)."""
+        reference = self.background.reference
+        if reference is None and (fp_index is None or not self.learning):
+            return self.update_magnitudes(normalised_magnitudes(cir), usable_mask, fresh_mask)
+        if fp_index is None:
+            raise ValueError("a residual background (with a reference) needs each superframe's FP_INDEX")
+        self._aligned = align_reports(cir, fp_index, self.background.first_path_tap)
+        if reference is None:  # learning: against the running mean, with the residual constants
+            if self._learn_reference is None:
+                self._learn_reference = self._aligned.copy()
+                self._learn_n = 1
+                self._follow_settings(Background(self.background.mean, self.background.var, reference=self._aligned))
+            else:  # the mean so far, then a running one
+                self._learn_n += 1
+                alpha = max(self._learn_alpha, 1.0 / self._learn_n)
+                self._learn_reference += alpha * (self._aligned - self._learn_reference)
+            reference = self._learn_reference
+        return self.update_magnitudes(residual_magnitudes(self._aligned, reference), usable_mask, fresh_mask)
 
     def update_magnitudes(self, mag: np.ndarray, usable_mask: np.ndarray | None = None,
                           fresh_mask: np.ndarray | None = None) -> PresenceState:
-        """The same, from `normalised_magnitudes(cir)` (computed once for several consumers);
-        `fresh_mask` (L,) bool: the links whose report arrived this superframe (the receiver
+        """The same, from `normalised_magnitudes(cir)` (computed once for several consumers), or
+        from the residual magnitudes `update` computes for a residual background; `fresh_mask` (L,) bool: the links whose report arrived this superframe (the receiver
         noise is measured on those; default: the usable ones)."""
         s = self.settings
         if fresh_mask is not None and 2 * np.count_nonzero(fresh_mask) <= len(fresh_mask):
@@ -428,7 +566,7 @@ class PresenceDetector:
         if self.learning:
             self._learn_step(m, dt, lagged)
         else:
-            self.score = float(self.background.score(m))
+            self.score = float(self.background.score(m, s.link_quantile))
             self._step(self.score, m, dt, lagged)
             self._check_background(m, lagged)
         self._history[hslot] = m
@@ -496,17 +634,20 @@ class PresenceDetector:
         """Has the room changed between the window `motion_lag_s` ago and this one?"""
         if lagged is None:
             return True
-        return median_of_links(self.background.link_z2(m - lagged)) > self.settings.motion_score
+        s = self.settings
+        return quantile_of_links(self.background.link_z2(m - lagged), s.link_quantile) > s.motion_score
 
     def _learn_step(self, m: np.ndarray, dt: float, lagged: np.ndarray | None) -> None:
-        """No empty room known: a room that moves is occupied; one static long enough is learnt."""
+        """No empty room known: a room that moves (beyond the receiver noise, `moving_hold_s` in a
+        row) is occupied; one that did not for `rebaseline_after_s` is learnt."""
         if lagged is None or not self.noise_known:
             return
         moving = self._noise_motion(m, lagged) > self.settings.empty_motion_max
         self._moving_s = self._moving_s + dt if moving else 0.0
-        if self._moving_s >= self.settings.moving_hold_s:
+        moved = self._moving_s >= self.settings.moving_hold_s
+        if moved:
             self.present = True
-        self._static_step(m, dt, lagged)
+        self._static_step(m, dt, lagged, moving=moved)
 
     def _step(self, score: float, m: np.ndarray, dt: float, lagged: np.ndarray | None) -> None:
         s = self.settings
@@ -519,34 +660,55 @@ class PresenceDetector:
         elif self.present is not False and self._below_s >= s.exit_hold_s:
             self.present = False
         if self.present is False:
-            bg = self.background
-            bg.mean += self._alpha * (m - bg.mean)
-            bg.var += self._alpha * ((m - bg.mean) ** 2 - bg.var)
-            np.maximum(bg.var, SD_FLOOR**2, out=bg.var)
+            if score < s.exit_score:  # surely empty: a person not yet seen is not learnt
+                bg = self.background
+                bg.mean += self._alpha * (m - bg.mean)
+                bg.var += self._alpha * ((m - bg.mean) ** 2 - bg.var)
+                np.maximum(bg.var, SD_FLOOR**2, out=bg.var)
+                if bg.reference is not None and self._aligned is not None:
+                    # the empty room's own slow change (temperature, a chair moved) is followed
+                    bg.reference += self._alpha * (self._aligned - bg.reference)
             self._static_s = 0.0
         elif self.present:
             self._static_step(m, dt, lagged)
 
-    def _static_step(self, m: np.ndarray, dt: float, lagged: np.ndarray | None) -> None:
+    def _static_step(self, m: np.ndarray, dt: float, lagged: np.ndarray | None, moving: bool | None = None) -> None:
         """Occupied (or not known) but static for `rebaseline_after_s`: a changed room, not a
         person; learn it as the empty room."""
         s = self.settings
-        if self._moving(m, lagged):
+        residual = self._aligned is not None and (self.background.reference is not None
+                                                  or self._learn_reference is not None)
+        if self._moving(m, lagged) if moving is None else moving:
             self._static_s, self._static_sum, self._static_n = 0.0, 0.0, 0
+            self._static_aligned = self._static_sq = 0.0
             return
         self._static_s += dt
         self._static_sum = self._static_sum + m
         self._static_n += 1
+        if residual:
+            self._static_aligned = self._static_aligned + self._aligned
+            if self.learning:
+                self._static_sq = self._static_sq + np.square(m, dtype=np.float64)
         if self._static_s < s.rebaseline_after_s:
             return
         static_mean = self._static_sum / self._static_n
         if not self.learning:  # what changed by itself will change again: leave it out
             self.background.learn_nuisance(static_mean - self.background.mean, s)
-        self.background.mean[:] = static_mean
-        self._static_sum, self._static_n = 0.0, 0
+        if residual and self.learning:  # learnt: a residual background, its spread the static run's
+            bg = self.background
+            bg.reference = self._static_aligned / self._static_n
+            bg.mean[:] = static_mean
+            run_var = np.maximum(self._static_sq / self._static_n - static_mean**2, 0.0)
+            bg.var[:] = np.maximum(np.maximum(run_var, bg.var), SD_FLOOR**2)
+            self._learn_reference = None
+        elif residual:  # the changed room is the new reference; its residuals are the empty room's again
+            self.background.reference[:] = self._static_aligned / self._static_n
+        else:
+            self.background.mean[:] = static_mean
+        self._static_sum, self._static_n, self._static_aligned, self._static_sq = 0.0, 0, 0.0, 0.0
         self.learning = False
         # someone who walked in as the spell ended is not part of it: one clean entry, no OFF first
-        self.score = float(self.background.score(m))
+        self.score = float(self.background.score(m, s.link_quantile))
         self.present = self.score > s.enter_score
         self._static_s = self._above_s = 0.0
         self.rebaselines += 1
@@ -619,15 +781,17 @@ class FlipWatch:
 
 def detect(cir: np.ndarray, background: Background | None, settings: PresenceSettings | None = None, *,
            rate_hz: float = SUPERFRAME_RATE_HZ, usable_mask: np.ndarray | None = None,
-           ignore: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Offline: run the streaming detector over (N, L, T) CIRs -> (present (N,) bool, score (N,)).
+           ignore: np.ndarray | None = None, fp_index: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Offline: run the streaming detector over (N, L, T) CIRs (and their (N, L) FP_INDEX, which a
+    residual background needs) -> (present (N,) bool, score (N,)).
     A superframe the detector does not know about counts as present while it learns its empty room
     (the safe answer), as empty before its first window with one."""
     det = PresenceDetector(background, settings, rate_hz=rate_hz, shape=cir.shape[1:], ignore=ignore)
     present = np.zeros(len(cir), bool)
     score = np.zeros(len(cir), np.float32)
     for i in range(len(cir)):
-        st = det.update(cir[i], None if usable_mask is None else usable_mask[i])
+        st = det.update(cir[i], None if usable_mask is None else usable_mask[i],
+                        None if fp_index is None else fp_index[i])
         present[i], score[i] = det.learning if st.present is None else st.present, st.score
     return present, score
 

@@ -115,6 +115,7 @@ def recording_meta(sim: MeshSimulator, minutes: float) -> RecordingMeta:
             "others": sim.n_others,
             "absent_fraction": sim.presence.absent_fraction,
             "others_absent_fraction": sim.others_absent_fraction,
+            "liveliness": sim.scenario.liveliness.level,
         },
     )
 
@@ -131,9 +132,12 @@ def simulate_recording(
     absent_fraction: float = 0.0,
     others_absent_fraction: float = 0.0,
     other_people: Sequence[Person | str] | None = None,
+    liveliness: float | None = None,
 ) -> Recording:
-    """A whole simulated recording in memory (`pcc.dataset.Recording`); person None: nobody."""
-    sim = MeshSimulator(load_scenario(scenario), None if person in (None, "none") else load_person(person), seed=seed,
+    """A whole simulated recording in memory (`pcc.dataset.Recording`); person None: nobody;
+    `liveliness` another level of the room's small motions than the scenario's (0..1)."""
+    sim = MeshSimulator(load_scenario(scenario, liveliness=liveliness),
+                        None if person in (None, "none") else load_person(person), seed=seed,
                         session=session, others=others, absent_fraction=absent_fraction,
                         others_absent_fraction=others_absent_fraction, other_people=other_people)
     pdr = pdr and sim.person is not None

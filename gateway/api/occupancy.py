@@ -29,7 +29,7 @@ WAIT_MARGIN_S = 10.0
 
 class BackgroundRequest(BaseModel):
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
-    seconds: float = Field(5.0, ge=1.0, le=120.0, description="how long the room stays empty from now")
+    seconds: float = Field(10.0, ge=1.0, le=120.0, description="how long the room stays empty from now")
     wait: bool = Field(False, description="answer when the capture is over (200, or 409 when refused) instead of at once")
 
 

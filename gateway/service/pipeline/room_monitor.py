@@ -25,6 +25,7 @@ from typing import Literal
 
 import numpy as np
 
+from pcc.constants import FIRST_PATH_TAP
 from pcc.errors import UserError
 from pcc.gateway.contract import Epoch
 from pcc.gateway.service.errors import Conflict
@@ -37,7 +38,7 @@ from pcc.runtime.presence import (
     PresenceSettings,
     PresenceState,
     area_taps,
-    check_empty_room,
+    fit_empty_room,
     normalised_magnitudes,
 )
 
@@ -68,7 +69,7 @@ def ignored_taps(areas: list, mesh) -> np.ndarray | None:
                             f"config); link {link} has a node without one")
         ends.append((where[a], where[b]))
     taps = area_taps(polygons, ends, n_taps=mesh.window_taps,
-                     first_path_tap=mesh.first_path_tap if mesh.first_path_tap is not None else 5)
+                     first_path_tap=mesh.first_path_tap if mesh.first_path_tap is not None else FIRST_PATH_TAP)
     worst = int(np.argmax(taps.sum(axis=1)))
     if taps[worst].sum() > MAX_IGNORED_SHARE * mesh.window_taps:
         raise UserError(f"presence_ignore_areas_m reach {int(taps[worst].sum())} of the {mesh.window_taps} taps of link "
@@ -99,6 +100,7 @@ class RoomMonitor:
         """`ignore` (L, T) bool: taps left out of the presence score (`ignored_taps`);
         `chart_background`: the complex empty room, fed while `chart_background_wanted`."""
         self.rate_hz = rate_hz
+        self.first_path_tap = chart_background.first_path_tap if chart_background is not None else FIRST_PATH_TAP
         self.chart_background = chart_background
         self.chart_background_wanted = False  # set while a complex_residual model serves
         self.background_path = background_path
@@ -133,7 +135,9 @@ class RoomMonitor:
         mag = normalised_magnitudes(epoch.cir)
         self._track_room(mag)
         d = self.detector
-        state = d.update_magnitudes(mag, epoch.usable_mask, epoch.link_mask)
+        fp_index = epoch.diag["fp_index"]
+        # with FP_INDEX the detector works on residuals, which a lively room moves less (issue 33)
+        state = d.update(epoch.cir, epoch.usable_mask, fp_index, epoch.link_mask)
         if state.changed and not d.learning:
             self.flips.flip(epoch.t, state.present)
             if self.flips.suspect:
@@ -147,7 +151,7 @@ class RoomMonitor:
                 if self._capture_frames is not None:  # the operator keeps the room empty meanwhile
                     self._capture_seen += 1
                     if np.all(epoch.usable_mask):  # a lost link's window is zeros: no empty room
-                        self._capture_frames.append(mag)
+                        self._capture_frames.append((epoch.cir.copy(), np.array(fp_index, copy=True)))
                         self._capture_fresh.append(np.asarray(epoch.link_mask, bool))
                     if len(self._capture_frames) >= self._capture_needed and self._finish_capture():
                         state = PresenceState(False, state.score, state.changed or state.present is not False)
@@ -200,19 +204,21 @@ class RoomMonitor:
 
     def _finish_capture(self) -> bool:
         """Take the captured frames as the empty room if they look like one (True), else refuse
-        them: the old background stays, nothing is written."""
-        frames, fresh = np.stack(self._capture_frames), np.stack(self._capture_fresh)
+        them: the old background stays, nothing is written. With FP_INDEX the background is a
+        residual one (presence holds in a lively room, runtime/presence.py), and the capture is
+        judged on the same residuals (its aligned reports against their own mean)."""
+        cir = np.stack([c for c, _ in self._capture_frames])
+        fp_index = np.stack([f for _, f in self._capture_frames])
+        fresh = np.stack(self._capture_fresh)
         self._capture_frames, self._capture_fresh = None, []
         d = self.detector
-        check = check_empty_room(frames, d.settings, rate_hz=self.rate_hz, fresh=fresh, ignore=d.background.nuisance)
-        seconds = round(len(frames) / self.rate_hz, 3)
+        background, check = fit_empty_room(cir, fp_index, d.residual_settings,
+                                           first_path_tap=self.first_path_tap, rate_hz=self.rate_hz, fresh=fresh,
+                                           ignore=d.background.nuisance)
+        seconds = round(len(cir) / self.rate_hz, 3)
         if not check.ok:
             self._refuse_capture(f"not an empty room: {check.reason}", seconds, check.variation, check.motion)
             return False
-        w = d.settings.window_frames
-        cs = np.concatenate([np.zeros((1,) + frames.shape[1:]), np.cumsum(frames, axis=0, dtype=np.float64)])
-        m = (cs[w:] - cs[:-w]) / w
-        background = Background(mean=m.mean(axis=0).astype(np.float32), var=np.maximum(m.var(axis=0), 1e-8).astype(np.float32))
         d.set_background(background)
         d.present = False
         if self.chart_background is not None:
