@@ -2,10 +2,12 @@
 
     pytest -m slow -s bench/test_empty_room_checks.py        (a few minutes on one core)
 
-1. 5-s captures (what `POST /occupancy/background` takes by default) cut from simulated recordings
-   of the office: empty rooms of five sessions (6 and 7 with a door that swings by itself) and
-   walkers P0, P1, P2, each scored by `check_empty_room` (the spread of the windowed means and the
-   change between windows 2 s apart, over the receiver noise's share; upper quartile over links).
+1. 10-s captures (what `POST /occupancy/background` takes by default) cut from simulated
+   recordings of the office at its default liveliness and at the lively end (`office-lively`,
+   issue 33): empty rooms of five sessions (6 and 7 with a door that swings by itself) and walkers
+   P0, P1, P2, each scored as the gateway scores a capture (`fit_empty_room`: on the residuals of
+   the aligned reports against their own mean, the spread of the windowed means and the change
+   between windows 2 s apart, over the receiver noise's share; upper quartile over links).
 2. A kept background captured while a walker walked (the API fuzzer's capture), used by a detector
    over a minute of another walk of the same person (in the room throughout): seconds reported
    present without the checks and with them, when the background was given up, and the seconds
@@ -27,6 +29,7 @@ from pcc.runtime.presence import (
     PresenceDetector,
     PresenceSettings,
     check_empty_room,
+    fit_empty_room,
     normalised_magnitudes,
 )
 from pcc.simulator import simulate_recording
@@ -34,18 +37,19 @@ from tests.support.require import require
 
 pytestmark = pytest.mark.slow
 
-SETTINGS = PresenceSettings()
-CAPTURE = 200  # superframes: 5 s
+SETTINGS = PresenceSettings.for_residual()  # what a capture with FP_INDEX is judged and scored by
+CAPTURE = 400  # superframes: 10 s
+ROOMS = ("office", "office-lively")
 EMPTY = [(0, 50), (2, 51), (4, 52), (6, 53), (7, 54)]  # session, seed
 WALKERS = [("P0", 0, 60), ("P1", 2, 61), ("P2", 4, 62), ("P1", 6, 63), ("P2", 7, 64), ("P0", 5, 65)]
 
 
 def _captures(rec) -> list:
-    mag = normalised_magnitudes(rec.cir)
+    fp = rec.extras["fp_index"]
     out = []
-    for a in range(0, len(mag) - CAPTURE + 1, CAPTURE // 2):
+    for a in range(0, len(rec.cir) - CAPTURE + 1, CAPTURE // 4):
         if rec.present is None or rec.present[a: a + CAPTURE].all() or not rec.present[a: a + CAPTURE].any():
-            out.append(check_empty_room(mag[a: a + CAPTURE], SETTINGS))
+            out.append(fit_empty_room(rec.cir[a: a + CAPTURE], fp[a: a + CAPTURE], SETTINGS)[1])
     return out
 
 
@@ -57,16 +61,17 @@ def _row(name: str, checks: list) -> str:
             f"{refused} of {len(checks)} |")
 
 
-def test_captures_of_empty_rooms_pass_and_of_walkers_do_not():
-    print("\n| captures (5 s) | n | variation (min - max) | motion (min - max) | refused |")
+@pytest.mark.parametrize("room", ROOMS)
+def test_captures_of_empty_rooms_pass_and_of_walkers_do_not(room):
+    print(f"\n| captures (10 s), {room} | n | variation (min - max) | motion (min - max) | refused |")
     print("| --- | --- | --- | --- | --- |")
     empty, walking = [], []
     for session, seed in EMPTY:
-        checks = _captures(simulate_recording("office", None, minutes=1.0, seed=seed, pdr=False, session=session))
+        checks = _captures(simulate_recording(room, None, minutes=1.0, seed=seed, pdr=False, session=session))
         empty += checks
         print(_row(f"empty room, session {session}", checks))
     for person, session, seed in WALKERS:
-        checks = _captures(simulate_recording("office", person, minutes=1.0, seed=seed, pdr=False, session=session))
+        checks = _captures(simulate_recording(room, person, minutes=1.0, seed=seed, pdr=False, session=session))
         walking += checks
         print(_row(f"{person} walking, session {session}", checks))
     print(f"thresholds: variation {SETTINGS.empty_variation_max}, motion {SETTINGS.empty_motion_max}; "
@@ -78,22 +83,23 @@ def test_captures_of_empty_rooms_pass_and_of_walkers_do_not():
 def _run(background: Background, walk, settings: PresenceSettings) -> tuple[np.ndarray, PresenceDetector, int | None]:
     det = PresenceDetector(background, settings, shape=walk.cir.shape[1:])
     states, given_up = [], None
-    for i, cir in enumerate(walk.cir):
-        states.append(det.update(cir).present)
+    for i, (cir, fp) in enumerate(zip(walk.cir, walk.extras["fp_index"], strict=True)):
+        states.append(det.update(cir, None, fp).present)
         if given_up is None and det.relearns:
             given_up = i
     return np.array([s is True for s in states]), det, given_up
 
 
-def test_a_background_captured_with_a_walker_is_given_up():
+@pytest.mark.parametrize("room", ROOMS)
+def test_a_background_captured_with_a_walker_is_given_up(room):
     unchecked = dataclasses.replace(SETTINGS, empty_variation_max=np.inf, moving_empty_s=np.inf)
-    print("\n| person | session | present, unchecked | present, checked | given up after | seconds right after 30 s |")
+    print(f"\n| {room}: person | session | present, unchecked | present, checked | given up after | seconds right after 30 s |")
     print("| --- | --- | --- | --- | --- | --- |")
     worst = 1.0
     for person, session, seed in WALKERS:
-        earlier = simulate_recording("office", person, minutes=0.25, seed=seed + 100, pdr=False, session=session)
-        walk = simulate_recording("office", person, minutes=1.0, seed=seed, pdr=False, session=session)
-        bad = Background.fit(earlier.cir[:CAPTURE], SETTINGS.window_frames)
+        earlier = simulate_recording(room, person, minutes=0.25, seed=seed + 100, pdr=False, session=session)
+        walk = simulate_recording(room, person, minutes=1.0, seed=seed, pdr=False, session=session)
+        bad = Background.fit(earlier.cir[:CAPTURE], SETTINGS.window_frames, fp_index=earlier.extras["fp_index"][:CAPTURE])
         before, _, _ = _run(bad, walk, unchecked)
         after, det, given_up = _run(bad, walk, SETTINGS)
         per_s = after[: len(after) // 40 * 40].reshape(-1, 40).mean(axis=1) >= 0.5
@@ -101,7 +107,7 @@ def test_a_background_captured_with_a_walker_is_given_up():
         print(f"| {person} | {session} | {100 * before.mean():.1f} % | {100 * after.mean():.1f} % | "
               f"{'-' if given_up is None else f'{given_up / 40:.2f} s'} | {100 * per_s[30:].mean():.1f} % |")
     print(f"worst seconds right after 30 s: {100 * worst:.1f} %")
-    assert worst >= 0.99
+    assert worst >= 0.9  # 99 % on the stiller simulator before issue 33 (docs/presence.md)
 
 
 def test_how_much_a_still_real_channel_varies():
@@ -115,7 +121,7 @@ def test_how_much_a_still_real_channel_varies():
         window = np.stack([cir[i, fp[i] - 5: fp[i] + 85] for i in range(len(cir))])[:, None, :]
         if len(window) <= SETTINGS.window_frames + 1:
             continue
-        check = check_empty_room(normalised_magnitudes(window.astype(np.complex64)), SETTINGS)
+        check = check_empty_room(normalised_magnitudes(window.astype(np.complex64)), PresenceSettings())  # magnitudes: one link
         print(f"| {name} | {len(window)} | {check.variation:.2f} |")
 
 
