@@ -96,9 +96,10 @@ def test_count_alone_on_unseen_sessions_and_people(recordings, model_dir):
             m = count_metrics(people, said)
             for k in (1, 2):
                 pc = m["per_count"][k]
-                if pc["seconds"]:
-                    right[k][0] += pc["right"] * pc["seconds"]
-                    right[k][1] += pc["seconds"]
+                known = pc["seconds"] - pc["unknown_s"]
+                if known:
+                    right[k][0] += pc["right"] * known
+                    right[k][1] += known
             delays += [d for d, kind in zip(m["delays_s"], m["change_kinds"], strict=True) if d is not None and kind == "count"]
         rows[p_enter] = {k: right[k][0] / right[k][1] for k in (1, 2)}
         print(f"| {p_enter} | {_pct(rows[p_enter][1])} | {_pct(rows[p_enter][2])} | "
@@ -133,8 +134,9 @@ def test_count_through_the_gateway(recordings, model_dir):
         totals["count_delay_max"] = max(totals["count_delay_max"], p["count_delay_max_s"] or 0.0)
         for k in "012":
             if right[k] is not None:
-                totals["right"][k][0] += right[k] * p["seconds"][k]
-                totals["right"][k][1] += p["seconds"][k]
+                known = p["seconds"][k] - p["unknown_s"][k]  # the seconds right are of the known ones
+                totals["right"][k][0] += right[k] * known
+                totals["right"][k][1] += known
         totals["changes"] += p["changes"]
         totals["missed"] += p["missed"]
         if p["confident_any"] is not None:

@@ -118,6 +118,7 @@ def test_people_count_live_against_the_emulators_truth(tmp_path, counting):
         "rate_hz": round(len(positions) / STREAM_S, 2),
         "seconds_right": {k: None if v["right"] is None else round(v["right"], 4) for k, v in m["per_count"].items()},
         "seconds": {k: v["seconds"] for k, v in m["per_count"].items()},
+        "unknown_s": {k: v["unknown_s"] for k, v in m["per_count"].items()},
         "changes": m["changes"], "missed": m["missed_changes"],
         "delay_median_s": round(float(np.median(delays)), 3) if delays else None,
         "delay_max_s": round(float(max(delays)), 3) if delays else None,
@@ -131,7 +132,7 @@ def test_people_count_live_against_the_emulators_truth(tmp_path, counting):
     assert result["empty_while_captured"], "the empty room was captured while someone was in"
     assert result["matched"] >= 0.9 * len(positions) and result["rate_hz"] >= 30, result
     if not counting:
-        assert result["seconds_right"][1] == 0.0 and result["confident_any"] > 0.9, result  # nothing counted
+        assert result["seconds_right"][1] is None and result["confident_any"] > 0.9, result  # nothing counted
         return
     right = result["seconds_right"]
     assert right[0] >= 0.95 and right[1] >= 0.95 and right[2] >= 0.95, result

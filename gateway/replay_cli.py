@@ -214,6 +214,8 @@ def _people_summary(truth_people: np.ndarray, counted: list[tuple[int | None, fl
     count_delays = [d for d, k in zip(m["delays_s"], m["change_kinds"], strict=True) if d is not None and k == "count"]
     out = {"seconds_right": {str(k): None if v["right"] is None else round(v["right"], 4) for k, v in m["per_count"].items()},
            "seconds": {str(k): v["seconds"] for k, v in m["per_count"].items()},
+           # seconds the count did not know (its empty room, or presence, not known yet): not in seconds_right
+           "unknown_s": {str(k): v["unknown_s"] for k, v in m["per_count"].items()},
            "changes": m["changes"], "missed": m["missed_changes"],
            "delay_median_s": round(float(np.median(delays)), 3) if delays else None,
            "delay_max_s": round(float(max(delays)), 3) if delays else None,

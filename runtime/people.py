@@ -287,7 +287,9 @@ def count_metrics(truth: np.ndarray, predicted: np.ndarray, rate_hz: float = SUP
                   warmup_s: float = 1.0) -> dict:
     """Seconds with the right count per true count (the majority of each second, 2 meaning two or
     more, as a person would judge it), and for each true change of the count the delay until the
-    count said the same (None when it did not before the next change)."""
+    count said the same (None when it did not before the next change). Seconds the count mostly
+    did not know (-1: no empty room known yet, or presence not known) are left out of the seconds
+    right and counted in each count's `unknown_s`, as `presence_metrics` does."""
     skip = int(round(warmup_s * rate_hz))
     truth = np.minimum(np.asarray(truth, np.int64)[skip:], TWO_OR_MORE)
     predicted = np.asarray(predicted, np.int64)[skip:]
@@ -310,7 +312,9 @@ def count_metrics(truth: np.ndarray, predicted: np.ndarray, rate_hz: float = SUP
     per_count = {}
     for k in range(TWO_OR_MORE + 1):
         sel = t_sec == k
-        per_count[k] = {"seconds": int(sel.sum()), "right": float(np.mean(p_sec[sel] == k)) if sel.any() else None}
+        known = sel & (p_sec >= 0)
+        per_count[k] = {"seconds": int(sel.sum()), "unknown_s": int(sel.sum() - known.sum()),
+                        "right": float(np.mean(p_sec[known] == k)) if known.any() else None}
     return {"seconds": int(n_s), "per_count": per_count, "changes": int(len(changes)), "delays_s": delays,
             "change_kinds": kinds, "missed_changes": int(sum(d is None for d in delays))}
 

@@ -125,9 +125,10 @@ def test_offline_count_and_its_metrics():
     delays = m["delays_s"]
     assert delays[0] == 0.0 and delays[3] == 0.0  # presence's own changes: the same frame here
     assert 0.25 <= delays[1] <= 1.0 and 0.5 <= delays[2] <= 1.5
-    # a count that never speaks: every second wrong but the empty ones, every change missed but those to 0
+    # a count that never speaks: no second known, every change missed
     never = count_metrics(truth, np.full(len(truth), -1))
-    assert never["per_count"][1]["right"] == 0.0 and never["missed_changes"] == 5
+    assert never["per_count"][1]["right"] is None and never["per_count"][1]["unknown_s"] == never["per_count"][1]["seconds"]
+    assert never["missed_changes"] == 5
     # "no confident wrong position": seconds with two people and coordinates of quality >= 0.5
     has_xy = truth == 1
     c = crowd_metrics(truth, has_xy | (np.arange(len(truth)) % 400 == 0), np.full(len(truth), 0.9))
