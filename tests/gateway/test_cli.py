@@ -94,7 +94,8 @@ def test_replay_prints_json_last_line(tmp_path):
     # no empty room known: `present` null (no coordinates) until the room is seen moving, a few
     # seconds in (docs/presence.md "Three answers"); a position for every superframe after that
     assert "mae_m" in out and 1 <= out["presence_unknown_s"] <= 5, out
-    assert len(rec.t) - 40 * (out["presence_unknown_s"] + 1) <= out["n"] < len(rec.t), out
+    # (moving takes a second in a row to count: PresenceSettings.for_residual's moving_hold_s)
+    assert len(rec.t) - 40 * (out["presence_unknown_s"] + 2) <= out["n"] < len(rec.t), out
     r = pcc("replay", str(tmp_path / "r.h5"), "--model", str(model), "--speed", "fast")
     assert r.returncode == 2 and "--speed" in r.stderr
 
