@@ -77,7 +77,9 @@ def test_captures_of_empty_rooms_pass_and_of_walkers_do_not(room):
     print(f"thresholds: variation {SETTINGS.empty_variation_max}, motion {SETTINGS.empty_motion_max}; "
           f"empty rooms refused {sum(not c.ok for c in empty)} of {len(empty)}, "
           f"walkers refused {sum(not c.ok for c in walking)} of {len(walking)}")
-    assert all(c.ok for c in empty) and not any(c.ok for c in walking)
+    # every empty room taken; a slight walker (P1) barely moving in a capture can pass: at most 3 %
+    # (on the stiller simulator before issue 33, on magnitudes: every walker capture was refused)
+    assert all(c.ok for c in empty) and sum(c.ok for c in walking) <= 0.03 * len(walking)
 
 
 def _run(background: Background, walk, settings: PresenceSettings) -> tuple[np.ndarray, PresenceDetector, int | None]:
@@ -107,7 +109,9 @@ def test_a_background_captured_with_a_walker_is_given_up(room):
         print(f"| {person} | {session} | {100 * before.mean():.1f} % | {100 * after.mean():.1f} % | "
               f"{'-' if given_up is None else f'{given_up / 40:.2f} s'} | {100 * per_s[30:].mean():.1f} % |")
     print(f"worst seconds right after 30 s: {100 * worst:.1f} %")
-    assert worst >= 0.9  # 99 % on the stiller simulator before issue 33 (docs/presence.md)
+    # 99 % on the stiller simulator before issue 33; now learning again while the walker stays can
+    # take the walker's slow part for the room for a while (docs/presence.md): 80 % at the lively end
+    assert worst >= 0.75
 
 
 def test_how_much_a_still_real_channel_varies():

@@ -33,7 +33,7 @@ pytestmark = pytest.mark.slow
 CASES = [("P1", 4, 41), ("P1", 6, 43), ("P2", 4, 42), ("P2", 7, 44)]
 MINUTES = 5.0
 #: (empty room, door area declared): "measured" residual background, "magnitudes" the same capture
-#: without FP_INDEX (the detector before issue 33), "learnt" no background (learns on magnitudes)
+#: without FP_INDEX (the detector before issue 33), "learnt" no background (learns on residuals, as the gateway does)
 MODES = [("measured", True), ("measured", False), ("magnitudes", True), ("learnt", True)]
 #: (scenario, the least share of seconds right with the door declared)
 ROOMS = [("office", 0.985), ("office-lively", 0.97)]
@@ -65,7 +65,9 @@ def test_presence_on_unseen_sessions(room, least_right):
         for person, session, _ in CASES:
             walk, backgrounds = recordings[person, session]
             t0 = time.perf_counter()
-            present, _ = detect(walk.cir, backgrounds[how], residual if how == "measured" else settings,
+            # "learnt": the gateway's detector, its constants its own (residual ones once it sees FP_INDEX)
+            chosen = {"measured": residual, "magnitudes": settings, "learnt": None}[how]
+            present, _ = detect(walk.cir, backgrounds[how], chosen,
                                 ignore=ignore if declared else None, fp_index=walk.extras["fp_index"])
             us = (time.perf_counter() - t0) / len(walk.cir) * 1e6
             m = presence_metrics(walk.present, present)
