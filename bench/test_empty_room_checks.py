@@ -108,6 +108,7 @@ def test_a_background_captured_with_a_walker_is_given_up(room):
         worst = min(worst, float(per_s[30:].mean()))
         print(f"| {person} | {session} | {100 * before.mean():.1f} % | {100 * after.mean():.1f} % | "
               f"{'-' if given_up is None else f'{given_up / 40:.2f} s'} | {100 * per_s[30:].mean():.1f} % |")
+        assert given_up is not None and given_up <= 3.5 * 40, (person, session, given_up)
     print(f"worst seconds right after 30 s: {100 * worst:.1f} %")
     # 99 % on the stiller simulator before issue 33; now learning again while the walker stays can
     # take the walker's slow part for the room for a while (docs/presence.md): 80 % at the lively end
