@@ -44,7 +44,13 @@ from pathlib import Path
 
 import numpy as np
 
-from pcc.firmware_protocol.emulator.world import LinkRegisters, SimFrame, Superframe, registers_for_window
+from pcc.firmware_protocol.emulator.world import (
+    LinkRegisters,
+    LinksAndTruth,
+    SimFrame,
+    Superframe,
+    registers_for_window,
+)
 
 MAGIC = b"PCCREC01"
 _HEAD = struct.Struct("<8sIHHHBx")
@@ -123,7 +129,7 @@ class RecordingExport:
                         lost=rec["lost"].astype(bool), present=present)
 
 
-class RecordingWorld:
+class RecordingWorld(LinksAndTruth):
     """The emulator's world (world.World's interface) played from an export: superframe k is frame
     k mod n_frames whatever order the SYNCs come in, so it matches node-host's air exactly."""
 
@@ -171,17 +177,6 @@ class RecordingWorld:
                     regs = registers_for_window(sf.frame, self.export.first_path_tap, cir_taps, taps_before_fp, self._rng)
                 sf._regs[key] = regs
             return regs
-
-    def link_index(self, tx: int, rx: int) -> int | None:
-        for name in (f"{tx}-{rx}", f"{rx}-{tx}"):
-            if name in self.links:
-                return self.links.index(name)
-        return None
-
-    def flush(self) -> None:
-        with self._lock:
-            if self._truth_file is not None:
-                self._truth_file.flush()
 
     def close(self) -> None:
         with self._lock:

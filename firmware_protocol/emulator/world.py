@@ -114,7 +114,27 @@ def registers_for_window(frame: SimFrame, sim_fp_tap: int, cir_taps: int, taps_b
     return out
 
 
-class World:
+class LinksAndTruth:
+    """What every world shares: its links by name, and the truth file it writes under `_lock`."""
+
+    links: list[str]
+    _lock: threading.Lock
+    _truth_file: Any
+
+    def link_index(self, tx: int, rx: int) -> int | None:
+        """Index of link tx-rx, or of rx-tx (the channel is reciprocal), or None."""
+        for name in (f"{tx}-{rx}", f"{rx}-{tx}"):
+            if name in self.links:
+                return self.links.index(name)
+        return None
+
+    def flush(self) -> None:
+        with self._lock:
+            if self._truth_file is not None:
+                self._truth_file.flush()
+
+
+class World(LinksAndTruth):
     """Shared by all nodes of one mesh. Thread-safe: nodes call `superframe` from the I/O thread."""
 
     def __init__(self, source: ReportSource, *, rate_hz: float = 40.0, seed: int = 0,
@@ -230,18 +250,6 @@ class World:
                                             self._rng, self.gain)
                 sf._regs[key] = regs
             return regs
-
-    def link_index(self, tx: int, rx: int) -> int | None:
-        """Index of link tx-rx, or of rx-tx (the channel is reciprocal), or None."""
-        for name in (f"{tx}-{rx}", f"{rx}-{tx}"):
-            if name in self.links:
-                return self.links.index(name)
-        return None
-
-    def flush(self) -> None:
-        with self._lock:
-            if self._truth_file is not None:
-                self._truth_file.flush()
 
     def close(self) -> None:
         self._stop.set()
