@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from pcc.constants import SUPERFRAME_RATE_HZ
 from pcc.simulator.config import Mover, Scenario
 from pcc.simulator.constants import SPEED_OF_LIGHT_MPS, TAP_PERIOD_NS
 from pcc.simulator.diffuse import power_density_per_ns
@@ -72,7 +73,7 @@ class RoomLiveliness:
     (rendered into wide windows), and each link's gain steps."""
 
     def __init__(self, scenario: Scenario, pairs: list[tuple[int, int]], los_delay_ns: np.ndarray, pulse: Pulse,
-                 wide_taps: int, margin_before_taps: int, seed: int, rate_hz: float = 40.0) -> None:
+                 wide_taps: int, margin_before_taps: int, seed: int, rate_hz: float = SUPERFRAME_RATE_HZ) -> None:
         live = scenario.liveliness
         self.level = float(live.level)
         self.rate_hz = float(rate_hz)

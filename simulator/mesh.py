@@ -23,6 +23,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 from scipy.signal import lfilter
 
+from pcc.constants import SUPERFRAME_RATE_HZ
 from pcc.dataset import NodeInfo
 from pcc.errors import UserError
 from pcc.simulator.config import Person, Scenario, available_people, load_person, load_scenario, parse_link
@@ -290,7 +291,7 @@ class MeshSimulator:
         return self._gain.copy()
 
     # ----------------------------------------------------------------- motion
-    def walker(self, rate_hz: float = 40.0) -> Walker:
+    def walker(self, rate_hz: float = SUPERFRAME_RATE_HZ) -> Walker:
         """The person's endless walk for this seed (with nobody in the room: only the clock)."""
         return Walker(self.scenario.zone, self.person or load_person("P0"), rate_hz=rate_hz, seed=self.seed)
 

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from pcc.constants import SUPERFRAME_RATE_HZ
 from pcc.errors import UserError
 from pcc.simulator.config import Person, Zone
 
@@ -51,7 +52,7 @@ class Walk:
     heel_strike: np.ndarray
     stride_length_m: np.ndarray
     paused: np.ndarray
-    rate_hz: float = 40.0
+    rate_hz: float = SUPERFRAME_RATE_HZ
     stance_fraction: float = 0.6
 
     def __len__(self) -> int:
@@ -71,7 +72,7 @@ class Walk:
                     rate_hz=walks[0].rate_hz, stance_fraction=walks[0].stance_fraction)
 
     @classmethod
-    def standing(cls, xy: tuple[float, float], n: int = 1, heading_rad: float = 0.0, rate_hz: float = 40.0) -> Walk:
+    def standing(cls, xy: tuple[float, float], n: int = 1, heading_rad: float = 0.0, rate_hz: float = SUPERFRAME_RATE_HZ) -> Walk:
         """A person standing still at xy for n frames (for tests and empty-room comparisons)."""
         z = np.zeros(n)
         return cls(
@@ -105,7 +106,7 @@ class _WalkerState:
 class Walker:
     """An endless, smooth, seeded random walk inside the zone; `next(n)` continues it."""
 
-    def __init__(self, zone: Zone, person: Person, *, rate_hz: float = 40.0, seed: int = 0, stream: int = 0) -> None:
+    def __init__(self, zone: Zone, person: Person, *, rate_hz: float = SUPERFRAME_RATE_HZ, seed: int = 0, stream: int = 0) -> None:
         """`stream` > 0 gives another walker of the same seed (the other people in the room)."""
         self.zone = zone
         self.gait = person.gait

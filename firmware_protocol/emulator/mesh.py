@@ -21,6 +21,7 @@ import tty
 from pathlib import Path
 from typing import Any
 
+from pcc.constants import SUPERFRAME_RATE_HZ
 from pcc.errors import UserError
 from pcc.firmware_protocol.emulator.faults import Faults, parse_fault_specs
 from pcc.firmware_protocol.emulator.node import EmulatedNode, default_schedule
@@ -51,7 +52,7 @@ class EmulatedMesh:
 
     def __init__(self, scenario: str = "office", person: str = "P1", seed: int = 0,
                  faults: Faults | list[str] | tuple[str, ...] | None = None, *,
-                 truth_out: str | Path | None = None, rate_hz: float = 40.0,
+                 truth_out: str | Path | None = None, rate_hz: float = SUPERFRAME_RATE_HZ,
                  source: ReportSource | None = None, session: int = 0, others: int = 0,
                  absent_fraction: float = 0.0, others_absent_fraction: float = 0.0, world: Any = None) -> None:
         """`world`: a ready world instead of one built around the simulator (a RecordingWorld,

@@ -12,6 +12,7 @@ import itertools
 import random
 from dataclasses import dataclass, field, replace
 
+from pcc.constants import SUPERFRAME_RATE_HZ
 from pcc.firmware_protocol.emulator.faults import Faults
 from pcc.firmware_protocol.emulator.world import World
 from pcc.firmware_protocol.wire import codec, dw1000, registry
@@ -58,7 +59,7 @@ def schedule_error(s: m.Schedule, node_id: int) -> bool:
     return any(x.report and x.tx_node == node_id for x in s.slots)
 
 
-def default_schedule(node_id: int, links: list[str], seq: int = 0, rate_hz: float = 40.0,
+def default_schedule(node_id: int, links: list[str], seq: int = 0, rate_hz: float = SUPERFRAME_RATE_HZ,
                      transmitters: tuple[int, ...] = (0, 1, 2, 3)) -> m.Schedule:
     """The project's slot table (PROTOCOL.md 3.4) with node `node_id`'s report flags."""
     reported = {tuple(int(v) for v in link.split("-")) for link in links}

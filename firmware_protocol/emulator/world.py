@@ -21,6 +21,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from pcc.constants import SUPERFRAME_RATE_HZ
 from pcc.firmware_protocol.wire.messages import MAX_TAPS, CirFlags
 
 
@@ -31,7 +32,7 @@ class ReportSource(Protocol):
     nodes: list[Any]
     first_path_tap: int
 
-    def walker(self, rate_hz: float = 40.0) -> Any: ...
+    def walker(self, rate_hz: float = SUPERFRAME_RATE_HZ) -> Any: ...
 
     def reports(self, walk: Any) -> Any: ...
 
@@ -137,7 +138,7 @@ class LinksAndTruth:
 class World(LinksAndTruth):
     """Shared by all nodes of one mesh. Thread-safe: nodes call `superframe` from the I/O thread."""
 
-    def __init__(self, source: ReportSource, *, rate_hz: float = 40.0, seed: int = 0,
+    def __init__(self, source: ReportSource, *, rate_hz: float = SUPERFRAME_RATE_HZ, seed: int = 0,
                  truth_out: str | Path | None = None, chunk_frames: int = 20, ahead_frames: int = 80,
                  gain: float = 1.0) -> None:
         self.source = source

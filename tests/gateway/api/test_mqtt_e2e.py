@@ -184,7 +184,7 @@ def test_mqtt_end_to_end(e2e):
         # the events of the outage and after it reached the broker once it was back
         mqtt_events = {(e["zone"], e["event"], e["t"]) for e in (json.loads(m.payload) for m in rec.on(f"{BASE}/event"))}
         # (the last second's events may still be on their way when the recorder is read)
-    assert {(e["zone"], e["event"], e["t"]) for e in stored if t_down_wall <= e["t"] <= t_end - 1.0} <= mqtt_events
+        assert {(e["zone"], e["event"], e["t"]) for e in stored if t_down_wall <= e["t"] <= t_end - 1.0} <= mqtt_events
 
         # the rule replayed on the positions the gateway streamed gives the events it stored
         seen = [(p["t"], (p["x"], p["y"]) if p.get("present", True) and p["x"] is not None else None)
