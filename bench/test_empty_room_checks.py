@@ -110,9 +110,7 @@ def test_a_background_captured_with_a_walker_is_given_up(room):
               f"{'-' if given_up is None else f'{given_up / 40:.2f} s'} | {100 * per_s[30:].mean():.1f} % |")
         assert given_up is not None and given_up <= 3.5 * 40, (person, session, given_up)
     print(f"worst seconds right after 30 s: {100 * worst:.1f} %")
-    # 99 % on the stiller simulator before issue 33; now learning again while the walker stays can
-    # take the walker's slow part for the room for a while (docs/presence.md): 80 % at the lively end
-    assert worst >= 0.75
+    assert worst >= 0.99  # issue 32's target, in the office and at its lively end
 
 
 def test_how_much_a_still_real_channel_varies():

@@ -639,15 +639,15 @@ class PresenceDetector:
 
     def _learn_step(self, m: np.ndarray, dt: float, lagged: np.ndarray | None) -> None:
         """No empty room known: a room that moves (beyond the receiver noise, `moving_hold_s` in a
-        row) is occupied; one that did not for `rebaseline_after_s` is learnt."""
+        row) is occupied; one that did not move at all for `rebaseline_after_s` is learnt."""
         if lagged is None or not self.noise_known:
             return
         moving = self._noise_motion(m, lagged) > self.settings.empty_motion_max
         self._moving_s = self._moving_s + dt if moving else 0.0
-        moved = self._moving_s >= self.settings.moving_hold_s
-        if moved:
+        if self._moving_s >= self.settings.moving_hold_s:
             self.present = True
-        self._static_step(m, dt, lagged, moving=moved)
+        # any window that moved ends the static spell: a walker's slow part is not learnt as the room
+        self._static_step(m, dt, lagged, moving=moving)
 
     def _step(self, score: float, m: np.ndarray, dt: float, lagged: np.ndarray | None) -> None:
         s = self.settings

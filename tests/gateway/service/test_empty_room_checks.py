@@ -145,7 +145,7 @@ def _chart_background_of(path: Path, frames_of: Path, data: Path) -> None:
 def test_a_gateway_started_with_a_background_captured_with_a_walker_recovers(tmp_path, recordings):
     """The fuzzer's capture: 5 s of a walker kept as the empty room (presence's and the chart's).
     Without the check the walker read as nobody much of the time; with it the background is given
-    up within seconds, set aside, and the walker is present in at least 90 % of the seconds after 30 s."""
+    up within seconds, set aside, and the walker is present in every second after 30 s."""
     model = find_default_model()
     require("shipped-model", model is not None, "models/pretrained/ (`make model`)")
     from pcc.dataset import read_recording
@@ -160,14 +160,12 @@ def test_a_gateway_started_with_a_background_captured_with_a_walker_recovers(tmp
 
     present: dict[int, bool | None] = {}
     summary = asyncio.run(replay_recording(recordings["walk"], model, None, data_dir=data, presence_out=present))
-    assert summary["presence_relearns"] >= 1, summary  # (learning again may meet the walker too)
+    assert summary["presence_relearns"] == 1, summary
     assert "captured with someone moving" in summary["presence_relearn_reason"], summary
     said = np.array([present[s] is True for s in sorted(present)])
     per_second = said[: len(said) // RATE_HZ * RATE_HZ].reshape(-1, RATE_HZ).mean(axis=1) >= 0.5
-    # 100 % on the stiller simulator before issue 33; in its livelier office, learning again while
-    # the walker stays can take the walker's slow part for the room, which the check gives up again
-    assert per_second[30:].mean() >= 0.9, per_second.astype(int)
-    assert per_second[8:].mean() >= 0.9, per_second.astype(int)
+    assert per_second[30:].mean() >= 0.99, per_second.astype(int)
+    assert per_second[8:].all(), per_second.astype(int)  # in fact from a few seconds on
     # neither kept background comes back at the next start; the chart subtracts the model's own again
     assert not (data / "empty_room.npz").exists() and (data / "empty_room.rejected.npz").is_file()
     assert not (data / "empty_room_complex.npz").exists() and (data / "empty_room_complex.rejected.npz").is_file()
