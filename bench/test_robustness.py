@@ -12,7 +12,8 @@ gateway does once it has captured or learnt it; the last column is the same mode
 training day's background instead (a gateway that has not yet seen the room empty). Recordings
 of ROBUST_TEST_MINUTES (3) minutes, cached in ROBUST_WORK (build/robust/recordings). About 5
 minutes on two shared cores. ROBUST_SCENARIO=office-lively runs the same rows in the lively office
-(issue 33: its own recordings, under ROBUST_WORK/office-lively; the model is the same).
+(issue 33: its own recordings, under ROBUST_WORK/office-lively; the model is the same unless
+ROBUST_MODEL names another model directory, e.g. one `make model SCENARIO=office-lively SHIP=0` trained).
 """
 
 from __future__ import annotations
@@ -44,7 +45,7 @@ def test_shipped_model_after_each_kind_of_change():
     work = Path(os.environ.get("ROBUST_WORK", REPO / "build/robust/recordings"))
     if base != "office":
         work = work / base
-    model = REPO / "models" / "pretrained"
+    model = Path(os.environ.get("ROBUST_MODEL", REPO / "models" / "pretrained"))  # another model dir to test
     rows = {}
     # each kind of change alone, then the drawn days 1-4 (issue 12's targets: MAE at most 0.35 m
     # and 1.25 times the same room's on days the training never saw)
