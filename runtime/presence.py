@@ -508,12 +508,15 @@ class PresenceDetector:
         return background
 
     def update(self, cir: np.ndarray, usable_mask: np.ndarray | None = None,
-               fp_index: np.ndarray | None = None, fresh_mask: np.ndarray | None = None) -> PresenceState:
+               fp_index: np.ndarray | None = None, fresh_mask: np.ndarray | None = None,
+               magnitudes: np.ndarray | None = None) -> PresenceState:
         """One superframe's (L, T) complex reports (and their (L,) FP_INDEX, which a residual
-        background needs)."""
+        background needs); `magnitudes`: their `normalised_magnitudes`, when the caller has them
+        already (used on the magnitude path instead of computing them again)."""
         reference = self.background.reference
         if reference is None and (fp_index is None or not self.learning):
-            return self.update_magnitudes(normalised_magnitudes(cir), usable_mask, fresh_mask)
+            mag = normalised_magnitudes(cir) if magnitudes is None else magnitudes
+            return self.update_magnitudes(mag, usable_mask, fresh_mask)
         if fp_index is None:
             raise ValueError("a residual background (with a reference) needs each superframe's FP_INDEX")
         self._aligned = align_reports(cir, fp_index, self.background.first_path_tap)

@@ -137,7 +137,7 @@ class RoomMonitor:
         d = self.detector
         fp_index = epoch.diag["fp_index"]
         # with FP_INDEX the detector works on residuals, which a lively room moves less (issue 33)
-        state = d.update(epoch.cir, epoch.usable_mask, fp_index, epoch.link_mask)
+        state = d.update(epoch.cir, epoch.usable_mask, fp_index, epoch.link_mask, magnitudes=mag)
         if state.changed and not d.learning:
             self.flips.flip(epoch.t, state.present)
             if self.flips.suspect:
