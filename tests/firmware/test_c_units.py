@@ -45,8 +45,12 @@ def test_crc_vectors_frame_examples_and_resynchronisation(host_build):
 
 
 def test_node_state_machine_refusals_and_final(host_build):
-    print(_run(host_build, "test_node"))
+    out = _run(host_build, "test_node")  # asserts exit 0 and "N checks, 0 failed"
+    assert "0 failed" in out
+    print(out)
 
 
 def test_driver_against_the_register_model(host_build):
-    print(_run(host_build, "test_driver"))
+    out = _run(host_build, "test_driver")  # asserts exit 0 and "N checks, 0 failed"
+    assert "0 failed" in out
+    print(out)

@@ -73,10 +73,12 @@ def test_node_behind_the_decoder_hundred_thousand_inputs(tmp_path):
 @pytest.mark.slow
 @pytest.mark.timeout(7200)
 def test_decoder_ten_million_inputs(tmp_path):
-    fuzz(tmp_path, "fuzz_decoder", 10_000_000)
+    figures = fuzz(tmp_path, "fuzz_decoder", 10_000_000)  # asserts a clean exit after every run
+    assert figures["runs"] >= 10_000_000, figures
 
 
 @pytest.mark.slow
 @pytest.mark.timeout(7200)
 def test_node_one_million_inputs(tmp_path):
-    fuzz(tmp_path, "fuzz_node", 1_000_000)
+    figures = fuzz(tmp_path, "fuzz_node", 1_000_000)  # asserts a clean exit after every run
+    assert figures["runs"] >= 1_000_000, figures
