@@ -2,6 +2,7 @@
 
     .venv/bin/python -m pytest -q -m slow -s bench/test_pipeline_stages.py
     PYTHONPATH=. .venv/bin/python bench/test_pipeline_stages.py RECORDING.h5 [MODEL_DIR]
+    PYTHONPATH=. .venv/bin/python bench/test_pipeline_stages.py --cpu RECORDING.h5 --empty-room-s 10 [--against REV]
 
 `pcc replay --speed max` of a simulated recording (or the one given) through the shipped model, with
 a wall-clock timer around each stage of the hot path: the recording's frames through the ring
@@ -11,6 +12,14 @@ empty-room learning, the position estimator, the JSON text and the publishing. B
 same run: the bare onnxruntime call on the same preprocessed frames, so the network's share can be
 read against what it costs alone (cache effects make it dearer inside the pipeline). A timer costs
 about half a microsecond a call, so the replay itself runs a little slower than without them.
+
+`pipeline_cpu` is the figure issue 28 asks of the consumers: the CPU time (the worker thread's own
+clock, `time.thread_time`) of `SuperframePipeline.process` a superframe, presence to zones, on a
+replay whose first seconds are captured as the empty room (as `POST /occupancy/background`), so
+that the residual presence, the people count and the chart all run; with the replay's frames/s
+against the bare call of the same run, and a digest of every position and occupancy event, so
+two trees (`--against REV`: the same figures of a git revision, in a child process, run in turn
+with the current tree's) can be compared for speed and for the same answers in one run.
 
 `ceilings` answers the question the stage table leaves: what would a stage in a compiled kernel
 buy at most? It replays the recording again with the stages served from a cache filled by an
@@ -26,8 +35,12 @@ import asyncio
 import collections
 import contextlib
 import functools
+import hashlib
 import json
+import os
+import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -107,6 +120,108 @@ def stage_figures(recording: Path, model: Path | None = None) -> dict:
     bare = bare_fps(model, recording)
     return {"frames": n, "replay_fps": result["fps"], "replay_cpu_ms": result.get("cpu_ms_per_frame"),
             "bare_fps": bare["bare_fps"], "bare_us": round(1e6 / bare["bare_fps"], 1), "stages_us": us}
+
+
+def pipeline_cpu(recording: Path, empty_room_s: float | None, model: Path | None = None) -> dict:
+    """CPU ms a superframe of `SuperframePipeline.process` (its thread's clock), the replay's
+    frames/s against the bare call, and a digest of what the replay published (module docstring)."""
+    import pcc.gateway.replay_cli as replay_cli
+    import pcc.runtime
+    from bench.test_quantized import bare_fps
+    from pcc.gateway.service.gateway import find_default_model
+    from pcc.gateway.service.pipeline.superframe import SuperframePipeline
+
+    model = model or find_default_model()
+    spent = collections.Counter()
+
+    def timed(fn):
+        @functools.wraps(fn)
+        def process(self, epoch):
+            t0 = time.thread_time()
+            try:
+                return fn(self, epoch)
+            finally:
+                spent["cpu_s"] += time.thread_time() - t0
+                spent["n"] += 1
+        return process
+
+    events: list = []
+    with _patched([(SuperframePipeline, "process", timed)]):
+        result = asyncio.run(replay_cli.replay_recording(recording, model, None, quiet=True,
+                                                         empty_room_s=empty_room_s, events=events))
+    bare = bare_fps(model, recording)
+    return {"frames": result["frames"], "pipeline_cpu_ms": round(spent["cpu_s"] * 1e3 / spent["n"], 4),
+            "replay_fps": result["fps"], "replay_cpu_ms": result["cpu_ms_per_frame"], "bare_fps": bare["bare_fps"],
+            "replay_over_bare": round(result["fps"] / bare["bare_fps"], 3), "events": len(events),
+            "answers": _digest(events), "tree": str(Path(pcc.runtime.__file__).resolve().parent.parent)}
+
+
+def _digest(events: list) -> str:
+    """sha256 of what every published event says (positions, presence, count, zones), not when."""
+    timing = {"latency_ms", "t_report_mono", "t_emit_mono"}
+    h = hashlib.sha256()
+    for event in events:
+        body = {k: v for k, v in sorted(vars(event).items())}
+        position = body.get("position")
+        if position is not None and hasattr(position, "__dataclass_fields__"):
+            body["position"] = {k: v for k, v in sorted(vars(position).items()) if k not in timing}
+        h.update(repr((type(event).__name__, body)).encode())
+    return h.hexdigest()[:16]
+
+
+def _tree_at(rev: str, into: Path) -> Path:
+    """The repository's files at `rev` (`git archive`), to import `pcc` from."""
+    repo = Path(__file__).resolve().parent.parent
+    archive = subprocess.run(["git", "-C", str(repo), "archive", rev], check=True, capture_output=True).stdout
+    into.mkdir(parents=True, exist_ok=True)
+    subprocess.run(["tar", "-x", "-C", str(into)], input=archive, check=True)
+    return into
+
+
+_CHILD = """
+import importlib.abc, importlib.util, json, sys
+from pathlib import Path
+tree = Path(sys.argv[1])
+import setup as _setup  # setup.py's map: import name -> folder (the same in both trees)
+parts = {name: tree / folder for name, folder in _setup.PARTS.items()}
+class Finder(importlib.abc.MetaPathFinder):
+    def find_spec(self, name, path=None, target=None):
+        folder = parts.get(name)
+        if folder is None:
+            return None
+        return importlib.util.spec_from_file_location(name, folder / "__init__.py",
+                                                      submodule_search_locations=[str(folder)])
+sys.meta_path.insert(0, Finder())
+from bench.test_pipeline_stages import pipeline_cpu
+empty = float(sys.argv[3]) if sys.argv[3] != "none" else None
+print(json.dumps(pipeline_cpu(Path(sys.argv[2]), empty, Path(sys.argv[4]) if len(sys.argv) > 4 else None)))
+"""
+
+
+def compare_trees(recording: Path, empty_room_s: float | None, against: str, rounds: int = 2,
+                  model: Path | None = None) -> dict:
+    """`pipeline_cpu` of the current tree and of revision `against`, each in its own process, in
+    turn `rounds` times (the machine is shared: turns spread its noise over both)."""
+    from pcc.gateway.service.gateway import find_default_model
+
+    model = model or find_default_model()
+    repo = Path(__file__).resolve().parent.parent
+    with tempfile.TemporaryDirectory(prefix="pcc-bench-tree-") as tmp:
+        trees = {"current": repo, against: _tree_at(against, Path(tmp) / "tree")}
+        runs: dict[str, list[dict]] = {name: [] for name in trees}
+        env = dict(os.environ, OMP_NUM_THREADS="1", PYTHONPATH=str(repo))
+        for _ in range(rounds):
+            for name, tree in trees.items():
+                args = [sys.executable, "-c", _CHILD, str(tree), str(recording),
+                        "none" if empty_room_s is None else str(empty_room_s), str(model)]
+                out = subprocess.run(args, cwd=repo, env=env, check=True, capture_output=True, text=True).stdout
+                runs[name].append(json.loads(out.strip().splitlines()[-1]))
+    best = {name: min(r, key=lambda x: x["pipeline_cpu_ms"]) for name, r in runs.items()}
+    return {"recording": str(recording), "empty_room_s": empty_room_s, "runs": runs,
+            "pipeline_cpu_ms": {n: [r["pipeline_cpu_ms"] for r in rs] for n, rs in runs.items()},
+            "replay_over_bare": {n: [r["replay_over_bare"] for r in rs] for n, rs in runs.items()},
+            "same_answers": len({r["answers"] for rs in runs.values() for r in rs}) == 1,
+            "best": best}
 
 
 CEILINGS = (  # (label, what is served from the cache): each row adds one stage to the previous
@@ -202,6 +317,24 @@ def test_what_a_compiled_kernel_could_buy(tmp_path):
 
 
 if __name__ == "__main__":
+    if sys.argv[1] == "--cpu":
+        import argparse
+
+        ap = argparse.ArgumentParser(prog="bench/test_pipeline_stages.py --cpu")
+        ap.add_argument("recording", type=Path)
+        ap.add_argument("--empty-room-s", type=float, default=None)
+        ap.add_argument("--against", default=None, help="a git revision measured in turn with the current tree")
+        ap.add_argument("--rounds", type=int, default=2)
+        a = ap.parse_args(sys.argv[2:])
+        if a.against:
+            figures = compare_trees(a.recording, a.empty_room_s, a.against, a.rounds)
+            for name, ms in figures["pipeline_cpu_ms"].items():
+                print(f"{name}: process {ms} CPU ms a superframe, replay/bare {figures['replay_over_bare'][name]}")
+            print(f"same answers: {figures['same_answers']}")
+            print(json.dumps(figures))
+        else:
+            print(json.dumps(pipeline_cpu(a.recording, a.empty_room_s)))
+        sys.exit(0)
     recording, model = Path(sys.argv[1]), Path(sys.argv[2]) if len(sys.argv) > 2 else None
     _print(stage_figures(recording, model))
     _print_ceilings(ceilings(recording, model))
