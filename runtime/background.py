@@ -23,6 +23,8 @@ is then `|aligned - background|`. numpy only: the gateway can run it.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from pcc.constants import FP_INDEX_SCALE  # FP_INDEX is 10.6 fixed point
@@ -80,6 +82,22 @@ def align_reports(cir: np.ndarray, fp_index: np.ndarray, first_path_tap: int) ->
         factor = turn / np.where(energy > 0, energy, 1.0)
     x *= factor[..., None]
     return x
+
+
+@dataclass(frozen=True)
+class AlignedReports:
+    """One superframe's `align_reports`, computed once and handed to every consumer of that
+    superframe (the presence detector aligns it; the chart's preprocessing and the chart's
+    empty-room learning subtract from it): an alignment is two FFTs a link, the dearest numpy
+    step of a superframe. `reports` (L, T) complex128, in the order of the links it was given;
+    a consumer aligned on another first-path tap cannot use it (`for_tap`)."""
+
+    reports: np.ndarray
+    first_path_tap: int
+
+    def for_tap(self, first_path_tap: int | None) -> np.ndarray | None:
+        """The reports, if they were aligned onto `first_path_tap` (else None: align them anew)."""
+        return self.reports if first_path_tap is not None and int(first_path_tap) == self.first_path_tap else None
 
 
 def empty_room_background(aligned_empty: np.ndarray) -> np.ndarray:

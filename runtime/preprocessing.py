@@ -49,7 +49,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from pcc.runtime.background import align_reports, check_background, residual_magnitude
+from pcc.runtime.background import AlignedReports, align_reports, check_background, residual_magnitude
 
 if TYPE_CHECKING:  # model_dir imports nothing from here; the import is only for type checkers
     from pcc.runtime.model_dir import ModelInfo, PreprocessingInfo
@@ -270,11 +270,20 @@ class CirPreprocessor:
         return FramePreprocessor(self, input_links)
 
     # ----- helpers ---------------------------------------------------------------------------
-    def input_magnitude(self, cir: np.ndarray, fp_index: np.ndarray | None = None) -> np.ndarray:
+    def input_magnitude(self, cir: np.ndarray, fp_index: np.ndarray | None = None,
+                        aligned: np.ndarray | None = None) -> np.ndarray:
         """(N, L, taps) complex CIR of the model's links -> the unscaled magnitudes the kind scales:
-        |cir|, or for `complex_residual` |aligned - background| (which needs `fp_index` (N, L))."""
+        |cir|, or for `complex_residual` |aligned - background| (which needs `fp_index` (N, L)).
+        `aligned`: `align_reports(cir, fp_index, first_path_tap)` when the caller has it already
+        (the gateway's presence detector aligned the same reports on the same tap); the residual
+        is then taken from it, by the same function."""
         if self.kind != COMPLEX_RESIDUAL:
             return np.abs(cir).astype(np.float32, copy=False)
+        if aligned is not None:
+            if np.shape(aligned) != np.shape(cir):
+                raise PreprocessingError(f"aligned reports have shape {np.shape(aligned)}, the CIR {np.shape(cir)}")
+            with np.errstate(invalid="ignore"):
+                return residual_magnitude(aligned, self.background)
         if fp_index is None:
             raise PreprocessingError("the complex_residual preprocessing needs each report's FP_INDEX (the recording's "
                                      "`fp_index` or `diag_fp_index`)")
@@ -367,18 +376,24 @@ class FramePreprocessor:
         self._scale = np.float32(preprocessor.scale)
         self._clip_max = np.float32(preprocessor.clip_max)
 
-    def __call__(self, cir: np.ndarray, mask: np.ndarray | None = None, fp_index: np.ndarray | None = None) -> np.ndarray:
-        """(L_in, taps) complex CIR, (L_in,) mask and FP_INDEX -> (1, L_model, taps) float32 network input."""
+    def __call__(self, cir: np.ndarray, mask: np.ndarray | None = None, fp_index: np.ndarray | None = None,
+                 aligned: AlignedReports | None = None) -> np.ndarray:
+        """(L_in, taps) complex CIR, (L_in,) mask and FP_INDEX -> (1, L_model, taps) float32 network
+        input. `aligned`: the frame's reports aligned already (all L_in links; used when aligned on
+        this model's first-path tap), so `complex_residual` does not align them a second time."""
         pre = self.preprocessor
         if cir.shape != (len(self.input_links), pre.window_taps):
             raise PreprocessingError(f"a frame must have shape ({len(self.input_links)}, {pre.window_taps}) "
                                      f"({len(self.input_links)} links x {pre.window_taps} taps), got {cir.shape}")
+        reports = None if aligned is None or pre.kind != COMPLEX_RESIDUAL else aligned.for_tap(pre.first_path_tap)
         if self.index is not None:
             cir = cir[self.index]
             mask = None if mask is None else mask[self.index]
             fp_index = None if fp_index is None else fp_index[self.index]
+            reports = None if reports is None else reports[self.index]
         if pre.kind == COMPLEX_RESIDUAL:
-            magnitude = pre.input_magnitude(cir[None], None if fp_index is None else np.asarray(fp_index)[None])
+            magnitude = pre.input_magnitude(cir[None], None if fp_index is None else np.asarray(fp_index)[None],
+                                            None if reports is None else reports[None])
         else:
             magnitude = np.abs(cir[None])
         if magnitude.dtype != np.float32:

@@ -62,7 +62,7 @@ import shapely
 from shapely.geometry import Polygon
 
 from pcc.constants import BANDWIDTH_HZ, FIRST_PATH_TAP, SPEED_OF_LIGHT_MPS, SUPERFRAME_RATE_HZ, TAP_PERIOD_NS
-from pcc.runtime.background import align_reports
+from pcc.runtime.background import AlignedReports, align_reports
 from pcc.runtime.preprocessing import link_unit_energy
 
 SD_FLOOR = 1e-4  # of a level-normalised tap: keeps a tap that never varied from dividing by zero
@@ -435,6 +435,9 @@ class PresenceDetector:
         self.moving_empty = 0.0  # share of the last `moving_window_s` "empty" but moving beyond the noise
         self.variation: float | None = None  # the background's spread over the receiver noise (last check)
         self._aligned: np.ndarray | None = None  # this superframe's aligned reports (residual background)
+        #: what the last `update` aligned (None: it took the magnitude path), for the superframe's
+        #: other consumers (`AlignedReports`)
+        self.last_aligned: AlignedReports | None = None
         self._static_aligned: np.ndarray | float = 0.0  # their sum over the current static run
         self._static_sq: np.ndarray | float = 0.0  # the windowed means' squares over the current static run
         #: learning with FP_INDEX: the running mean aligned report the residuals are taken against
@@ -512,14 +515,17 @@ class PresenceDetector:
                magnitudes: np.ndarray | None = None) -> PresenceState:
         """One superframe's (L, T) complex reports (and their (L,) FP_INDEX, which a residual
         background needs); `magnitudes`: their `normalised_magnitudes`, when the caller has them
-        already (used on the magnitude path instead of computing them again)."""
+        already (used on the magnitude path instead of computing them again). What it aligned is
+        `last_aligned` until the next call."""
         reference = self.background.reference
+        self.last_aligned = None
         if reference is None and (fp_index is None or not self.learning):
             mag = normalised_magnitudes(cir) if magnitudes is None else magnitudes
             return self.update_magnitudes(mag, usable_mask, fresh_mask)
         if fp_index is None:
             raise ValueError("a residual background (with a reference) needs each superframe's FP_INDEX")
         self._aligned = align_reports(cir, fp_index, self.background.first_path_tap)
+        self.last_aligned = AlignedReports(self._aligned, int(self.background.first_path_tap))
         if reference is None:  # learning: against the running mean, with the residual constants
             if self._learn_reference is None:
                 self._learn_reference = self._aligned.copy()

@@ -31,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pcc.runtime.background import BackgroundMean, align_reports, check_background
+from pcc.runtime.background import AlignedReports, BackgroundMean, align_reports, check_background
 
 log = logging.getLogger(__name__)
 
@@ -82,14 +82,17 @@ class ChartBackground:
             self._load(path)
 
     # ----- per epoch (inference thread) -------------------------------------------------------
-    def aligned(self, epoch) -> np.ndarray:
-        return align_reports(epoch.cir, epoch.diag["fp_index"], self.first_path_tap)
+    def aligned(self, epoch, shared: AlignedReports | None = None) -> np.ndarray:
+        """The epoch's reports aligned: `shared`'s (the presence detector's), if on this tap."""
+        reports = None if shared is None else shared.for_tap(self.first_path_tap)
+        return align_reports(epoch.cir, epoch.diag["fp_index"], self.first_path_tap) if reports is None else reports
 
-    def update(self, epoch, *, empty: bool | None) -> None:
+    def update(self, epoch, *, empty: bool | None, aligned: AlignedReports | None = None) -> None:
         """One superframe; `empty`: the presence detector's word that nobody is there now (None: it
-        does not know yet, it is still learning its own empty room)."""
+        does not know yet, it is still learning its own empty room); `aligned`: the epoch's reports
+        aligned already (the presence detector's)."""
         if self._capture is not None:
-            self._capture.add(self.aligned(epoch), epoch.link_mask)
+            self._capture.add(self.aligned(epoch, aligned), epoch.link_mask)
             return
         if not empty:
             if self._block_n or self._pending is not None:  # (a block with no frame in it is fresh already)
@@ -98,7 +101,7 @@ class ChartBackground:
             self._drop_next = self._drop_next or empty is False
             return
         if self._block_n % LEARN_EVERY_FRAMES == 0:
-            self._block.add(self.aligned(epoch), epoch.link_mask)
+            self._block.add(self.aligned(epoch, aligned), epoch.link_mask)
         self._block_n += 1
         if self._block_n < self.block_frames:
             return

@@ -24,6 +24,7 @@ import onnxruntime as ort
 
 from pcc.errors import UserError
 from pcc.gateway.contract import Epoch, MeshSpec
+from pcc.runtime.background import AlignedReports
 from pcc.runtime.model_dir import ModelDirError, ModelInfo, load_model_dir
 from pcc.runtime.onnx_session import SessionConfig, make_session
 from pcc.runtime.preprocessing import CirPreprocessor, PreprocessingError
@@ -111,10 +112,12 @@ class LoadedModel:
         """How many of the model's links are fresh in this epoch."""
         return int(np.count_nonzero(link_mask if self._all_mesh_links else link_mask[self.mesh_index]))
 
-    def tensor(self, cir: np.ndarray, link_mask: np.ndarray | None, fp_index: np.ndarray | None = None) -> np.ndarray:
+    def tensor(self, cir: np.ndarray, link_mask: np.ndarray | None, fp_index: np.ndarray | None = None,
+               aligned: AlignedReports | None = None) -> np.ndarray:
         """The network input for one epoch: (1, L_model, taps) float32 (the trainer's preprocessing);
-        `fp_index` (L_mesh,): each report's FP_INDEX, which complex_residual models need."""
-        return self.frame_preprocessor(cir, link_mask, fp_index)
+        `fp_index` (L_mesh,): each report's FP_INDEX, which complex_residual models need;
+        `aligned`: the epoch's reports aligned already (`RoomMonitor.aligned_reports`)."""
+        return self.frame_preprocessor(cir, link_mask, fp_index, aligned)
 
     def run_tensor(self, x: np.ndarray) -> np.ndarray:
         return self.session.run([self.output_name], {self.input_name: x})[0]
@@ -123,10 +126,13 @@ class LoadedModel:
         """Chart coordinates (2,) float64 of one epoch."""
         return np.asarray(self.run_tensor(self.tensor(cir, link_mask, fp_index))[0], dtype=np.float64)
 
-    def epoch_tensor(self, epoch: Epoch) -> np.ndarray:
+    def epoch_tensor(self, epoch: Epoch, aligned: AlignedReports | None = None) -> np.ndarray:
         """`tensor` of an epoch: its usable links (fresh, or held by the missing-link policy; the
-        preprocessing fills the rest) and, where the model needs it, each report's FP_INDEX."""
-        return self.tensor(epoch.cir, epoch.usable_mask, epoch.diag["fp_index"] if self.needs_fp_index else None)
+        preprocessing fills the rest) and, where the model needs it, each report's FP_INDEX;
+        `aligned`: this epoch's reports aligned by the presence detector (the same numbers as
+        aligning them here: tests/gateway/service/test_preprocessing_parity.py)."""
+        return self.tensor(epoch.cir, epoch.usable_mask, epoch.diag["fp_index"] if self.needs_fp_index else None,
+                           aligned if self.needs_fp_index else None)
 
     def epoch_chart(self, epoch: Epoch) -> np.ndarray:
         """Chart coordinates (2,) float64 of an epoch (`epoch_tensor`)."""

@@ -98,7 +98,9 @@ class SuperframePipeline:
         assert model is not None, "no model swapped in"
         presence = self._presence(epoch)
         t_start = time.monotonic()
-        tensor = model.epoch_tensor(epoch) if presence.present is True else None
+        # the chart's input from the reports presence aligned already (None: it aligns them itself)
+        aligned = self.room.aligned_reports(epoch) if self.presence_detection else None
+        tensor = model.epoch_tensor(epoch, aligned) if presence.present is True else None
         people = self._people(model, tensor, presence, epoch)
         crowded = people.people is not None and people.people >= 2
         chart = self._chart(model, epoch, tensor, t_start) if tensor is not None and not crowded else None

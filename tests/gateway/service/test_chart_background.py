@@ -64,7 +64,7 @@ def test_learning_aligns_one_empty_frame_in_four_and_a_capture_every_one(monkeyp
     bg = tracker()
     aligned = []
     real = bg.aligned
-    monkeypatch.setattr(bg, "aligned", lambda epoch: aligned.append(epoch) or real(epoch))
+    monkeypatch.setattr(bg, "aligned", lambda epoch, shared=None: aligned.append(epoch) or real(epoch, shared))
     feed(bg, MIN_LEARNT_S + 2 * BLOCK_S)
     n_frames = round((MIN_LEARNT_S + 2 * BLOCK_S) * RATE_HZ)
     assert LEARN_EVERY_FRAMES == 4 and len(aligned) == n_frames // LEARN_EVERY_FRAMES
@@ -152,3 +152,37 @@ def test_the_environment_warning_asks_for_the_empty_room_until_the_chart_has_it(
     assert done.is_set() and room.chart_background.source == "captured"
     env = room.environment_change()
     assert env["score"] > env["threshold"] and not env["warning"] and env["message"] is None, env
+
+
+def test_the_room_hands_on_what_presence_aligned_of_this_superframe_only(tmp_path):
+    """The chart's preprocessing and its empty-room learning take the superframe's reports as the
+    presence detector aligned them: the same numbers, for the epoch `update` saw and no other,
+    and none when the detector scored magnitudes (no alignment to share)."""
+    from pcc.gateway.service.pipeline.room_monitor import RoomMonitor
+    from pcc.runtime.presence import Background
+
+    room = RoomMonitor(n_links=L, n_taps=T, rate_hz=RATE_HZ, background_path=None, chart_background=tracker())
+    room.chart_background_wanted = True
+    empty = [frame() for _ in range(800)]  # enough for the spread of its windows
+    room.detector.set_background(Background.fit(np.stack([f.cir for f in empty]), 12, first_path_tap=FIRST,
+                                                fp_index=np.stack([f.diag["fp_index"] for f in empty])))
+    alone = tracker()  # the same frames, aligning them itself
+    for i in range(round((MIN_LEARNT_S + 2 * BLOCK_S) * RATE_HZ)):
+        f = frame()
+        f.usable_mask, f.t = f.link_mask, i / RATE_HZ
+        room.update(f)
+        shared = room.aligned_reports(f)
+        assert shared is not None and shared.first_path_tap == FIRST
+        assert np.array_equal(shared.reports, align_reports(f.cir, f.diag["fp_index"], FIRST))
+        assert room.aligned_reports(frame()) is None  # another epoch: nothing stale
+        alone.update(f, empty=True if room.detector.confident_empty else None)
+    assert alone.source == room.chart_background.source == "learnt"
+    assert np.array_equal(room.chart_background.background, alone.background)
+
+    path = tmp_path / "empty_room.npz"  # a magnitude background: presence aligns nothing
+    Background.fit(np.abs(np.stack([frame().cir for _ in range(40)])), 12).save(path)
+    room = RoomMonitor(n_links=L, n_taps=T, rate_hz=RATE_HZ, background_path=path)
+    f = frame()
+    f.usable_mask, f.t = f.link_mask, 0.0
+    room.update(f)
+    assert room.detector.background.reference is None and room.aligned_reports(f) is None
