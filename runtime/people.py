@@ -61,8 +61,11 @@ def window_features(window_mean: np.ndarray, ignored: np.ndarray | None = None) 
     r = np.maximum(np.asarray(window_mean, np.float64), 0.0)
     shape = np.log1p(r / RESIDUAL_FLOOR)
     if ignored is None or not np.any(ignored):
-        shape -= shape.mean(axis=(-2, -1), keepdims=True)
-        level = np.log(r.mean(axis=(-2, -1)) + LEVEL_FLOOR)
+        # the means over links and taps as `ndarray.mean` takes them (the same sum over the same
+        # count), without its Python layer: the gateway computes this every superframe
+        n = r.shape[-2] * r.shape[-1]
+        shape -= np.add.reduce(shape, axis=(-2, -1), keepdims=True) / n
+        level = np.log(np.add.reduce(r, axis=(-2, -1)) / n + LEVEL_FLOOR)
     else:
         kept = ~np.asarray(ignored, bool)
         n = max(int(kept.sum()), 1)
@@ -125,7 +128,9 @@ class CountModel:
         return dataclasses.replace(self, weights=np.where(keep, self.weights, 0.0), ignored=ignored)
 
     def probability(self, window_mean: np.ndarray) -> np.ndarray | float:
-        z = np.clip(self.logit(window_mean), -50.0, 50.0)
+        z = self.logit(window_mean)
+        # one window (the gateway's case): clipped as np.clip would, without wrapping a float in an array
+        z = min(max(z, -50.0), 50.0) if isinstance(z, float) else np.clip(z, -50.0, 50.0)
         return 1.0 / (1.0 + np.exp(-z))
 
     def save(self, path: str | Path) -> None:

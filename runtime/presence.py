@@ -249,8 +249,9 @@ def _tap_weights(ignore: np.ndarray | None, shape) -> np.ndarray | None:
 
 
 def _link_mean(x: np.ndarray, weights: np.ndarray | None) -> np.ndarray:
-    """(..., L, T) -> (..., L): the mean over each link's taps that count."""
-    return x.mean(axis=-1) if weights is None else (x * weights).sum(axis=-1)
+    """(..., L, T) -> (..., L): the mean over each link's taps that count (without weights, the
+    sum over the count as `ndarray.mean` takes it, less its Python layer: it runs every superframe)."""
+    return np.add.reduce(x, axis=-1) / x.shape[-1] if weights is None else (x * weights).sum(axis=-1)
 
 
 def area_taps(areas: Sequence[Polygon], link_ends: Sequence[tuple[Sequence[float], Sequence[float]]], *,

@@ -110,7 +110,7 @@ class SuperframePipeline:
         if chart is not None and self.presence_detection:
             self.room.note_chart(epoch.t, chart)  # does presence keep losing someone the chart follows?
         self._room_background_to(model)  # from the next superframe on
-        position = self._with_people(self._position(epoch, model, chart, presence, crowded), people)
+        position = self._position(epoch, model, chart, presence, people, crowded)
         zones, zone_events = self.zones.update(position.t, position.xy, held=crowded)
         occupancy = None
         if self._occupancy_change_due:
@@ -137,12 +137,14 @@ class SuperframePipeline:
         return people
 
     @staticmethod
-    def _with_people(position: Position, people: PeopleState) -> Position:
-        """The count on the position; one person's quality times 1 - P(two or more) (docs/people.md)."""
-        if people.people is None and people.score is None:
-            return position
-        return dataclasses.replace(position, people=people.people, people_score=people.score,
-                                   quality=position.quality * people.one_person_confidence)
+    def _with_people(position: Position, people: PeopleState, presence_score: float | None = None) -> Position:
+        """The count on the position; one person's quality times 1 - P(two or more) (docs/people.md);
+        `presence_score`, when given, replaces the position's (one copy of the position, not two)."""
+        changes = {} if presence_score is None else {"presence_score": presence_score}
+        if people.people is not None or people.score is not None:
+            changes.update(people=people.people, people_score=people.score,
+                           quality=position.quality * people.one_person_confidence)
+        return dataclasses.replace(position, **changes) if changes else position
 
     def _chart(self, model: LoadedModel, epoch: Epoch, tensor: np.ndarray, t_start: float) -> np.ndarray:
         """The network on the epoch's input (`t_start`: when its preprocessing began)."""
@@ -157,7 +159,7 @@ class SuperframePipeline:
         return chart
 
     def _position(self, epoch: Epoch, model: LoadedModel, chart: np.ndarray | None, presence: PresenceState,
-                  crowded: bool = False) -> Position:
+                  people: PeopleState, crowded: bool = False) -> Position:
         if chart is None:
             self.stats.uncharted += 1
         n_fresh = model.n_fresh(epoch.link_mask)
@@ -165,15 +167,15 @@ class SuperframePipeline:
         score = None if (not self.presence_detection or self.room.detector.learning) else presence.score
         t_done = time.monotonic()
         if presence.present is not True or crowded:  # nobody, not known, or two or more whom no one position describes
-            return self.estimator.absent(present=presence.present,
+            return self._with_people(self.estimator.absent(present=presence.present,
                 seq=epoch.seq, t=epoch.t, n_fresh=n_fresh, degraded=bool(epoch.degraded),
                 t_report_mono=float(epoch.t_last_report_monotonic), t_done_mono=t_done,
-                t_emit_mono=float(epoch.t_emit_monotonic), presence_score=score)
+                t_emit_mono=float(epoch.t_emit_monotonic), presence_score=score), people)
         position = self.estimator.update(
             seq=epoch.seq, t=epoch.t, chart=chart, n_fresh=n_fresh, n_links=len(model.info.links),
             degraded=bool(epoch.degraded), t_report_mono=float(epoch.t_last_report_monotonic), t_done_mono=t_done,
             t_emit_mono=float(epoch.t_emit_monotonic))
-        return position if score is None else dataclasses.replace(position, presence_score=score)
+        return self._with_people(position, people, score)
 
     def _room_background_to(self, model: LoadedModel) -> None:
         """Give a complex_residual model the room's empty-room background when it has a newer one."""

@@ -117,6 +117,9 @@ class _Room:
     def set_model_room(self, stats):
         pass
 
+    def aligned_reports(self, epoch):
+        return None  # no alignment to share: the chart aligns its own
+
     def note_chart(self, t, chart):
         pass
 
