@@ -302,6 +302,20 @@ def test_where_a_frame_goes(tmp_path):
 
 
 @pytest.mark.slow
+def test_the_consumers_cpu_with_a_captured_empty_room(tmp_path):
+    from pcc.gateway.service.gateway import find_default_model
+    from tests.support.people import crowd_recording
+    from tests.support.require import require
+
+    require("shipped model", find_default_model() is not None, "make model writes models/pretrained/")
+    path = crowd_recording(tmp_path / "crowd.h5", "P1", "P2", session=0, seed=1, minutes=1.0, empty_s=10.0)
+    figures = pipeline_cpu(path, 10.0)
+    print(json.dumps(figures))
+    # every superframe went through the pipeline and reached the bus, and it cost something
+    assert figures["frames"] == 2800 and figures["events"] >= figures["frames"] and figures["pipeline_cpu_ms"] > 0
+
+
+@pytest.mark.slow
 def test_what_a_compiled_kernel_could_buy(tmp_path):
     from pcc.gateway.service.gateway import find_default_model
     from tests.support.require import require
