@@ -35,7 +35,9 @@ from pcc.constants import LINKS, WINDOW_TAPS
 from pcc.runtime.background import align_reports, empty_room_background, residual_magnitude
 from pcc.runtime.people import TWO_OR_MORE, CountModel, window_features, window_means
 
-WINDOW_FRAMES = 20  # 0.5 s at 40 Hz (1 s reported changes 0.2 s later and was wrong in more seconds: docs/people.md)
+#: 0.25 s at 40 Hz: with 48 sessions and the stronger penalty, right in more seconds than 0.5 s and
+#: a change reported 0.15 s sooner (docs/people.md "What was tried")
+WINDOW_FRAMES = 10
 STEP_FRAMES = 10  # a training window every 0.25 s
 EMPTY_ROOM_S = 10.0  # the empty room measured as an installer would (POST /occupancy/background)
 
@@ -59,7 +61,7 @@ class PeopleTrainConfig:
     step_frames: int = STEP_FRAMES
     gain_sigma: float = 0.5  # log-normal gain drawn per window (natural log units)
     gain_draws: int = 3  # each window is seen this many times, each with its own gain
-    l2: float = 1e-3  # penalty on the mean log-loss
+    l2: float = 3e-2  # penalty on the mean log-loss (1e-3 fitted the training days' rooms: docs/people.md)
     seed: int = 0
     jobs: int = 1
     #: this share of the windows is seen with the door's taps left out, as the gateway leaves out
@@ -227,7 +229,7 @@ def _parse_sessions(text: str) -> Iterable[int]:
 
 @click.command()
 @click.option("--out", "out", required=True, type=click.Path(dir_okay=False, path_type=Path), help="count model (.npz)")
-@click.option("--sessions", default="10-21", show_default=True, help="simulated sessions A-B to train on (the bench uses 1-7)")
+@click.option("--sessions", default="10-57", show_default=True, help="simulated sessions A-B to train on (the bench uses 1-7)")
 @click.option("--minutes", type=float, default=5.0, show_default=True, help="minutes per session")
 @click.option("--seed", type=int, default=0, show_default=True)
 @click.option("--jobs", type=int, default=1, show_default=True, help="sessions simulated at once")

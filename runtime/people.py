@@ -165,6 +165,11 @@ class PeopleSettings:
     exit_probability: float = 0.3  # one again once it stays below this ...
     exit_hold_s: float = 0.2  # ... this long
     min_window_frames: int = 10  # after an entry, the count speaks once this many superframes are in its window
+    #: back to one from two or more, one person's positions regain their quality over this long:
+    #: while two are in, the count dips to one now and then for a moment (one body hidden behind
+    #: the other, or far from every link), and a position published then would be a confident
+    #: wrong one (docs/people.md); one who is really alone again is tracked meanwhile, less trusted
+    regain_s: float = 2.0
 
 
 @dataclass(frozen=True)
@@ -173,15 +178,17 @@ class PeopleState:
     score: float | None  # P(two or more) over `enter_probability`: above 1 is above it; None when not computed
     changed: bool  # this superframe changed `people`
     probability: float | None = None  # P(two or more) itself (None when not computed)
+    regained: float = 1.0  # 0 .. 1: how far one person's quality has come back since the count left two (`regain_s`)
 
     @property
     def one_person_confidence(self) -> float:
         """How far a position of one person can be trusted as one person's: 1 - P(two or more)
-        while the count says one (1 when it was not computed). Multiplies the position's quality,
-        so a second body coming in lowers it before the count turns (docs/people.md)."""
-        if self.people != 1 or self.probability is None:
+        while the count says one (1 when it was not computed), times `regained`. Multiplies the
+        position's quality, so a second body coming in lowers it before the count turns, and a
+        moment's dip to one while two are in does not read as a confident position (docs/people.md)."""
+        if self.people != 1:
             return 1.0
-        return 1.0 - self.probability
+        return (1.0 if self.probability is None else 1.0 - self.probability) * self.regained
 
 
 class PeopleCounter:
@@ -206,6 +213,7 @@ class PeopleCounter:
         self.probability: float | None = None
         self._above_s = 0.0
         self._below_s = 0.0
+        self._one_again_frames: int | None = None  # superframes since the count fell from two to one (None: not since)
 
     def set_ignored(self, ignored: np.ndarray | None) -> None:
         """Leave out these (L, T) taps from now on (`CountModel.ignoring`)."""
@@ -239,7 +247,21 @@ class PeopleCounter:
                 self.probability = float(self.model.probability(self._sum / self._n))
                 self._step(self.probability)
         p = self.probability if self.people else None
-        return PeopleState(self.people, self.score, self.people != was, p)
+        return PeopleState(self.people, self.score, self.people != was, p, self._regained(was))
+
+    def _regained(self, was: int | None) -> float:
+        """`PeopleState.regained` of this superframe (the count is `self.people`, was `was`)."""
+        if self.people != 1:
+            self._one_again_frames = None
+        elif was == TWO_OR_MORE:
+            self._one_again_frames = 0
+        elif self._one_again_frames is not None:
+            self._one_again_frames += 1
+        regain_frames = self.settings.regain_s * self.rate_hz
+        if self._one_again_frames is None or self._one_again_frames >= regain_frames:
+            self._one_again_frames = None
+            return 1.0
+        return self._one_again_frames / regain_frames
 
     @property
     def score(self) -> float | None:

@@ -96,6 +96,28 @@ def test_counter_follows_presence_and_debounces_two_or_more():
     assert counter.update(one, False).people == 0
 
 
+def test_back_to_one_from_two_the_position_regains_its_quality_over_regain_s():
+    """A moment's dip to one while two are in must not read as a confident position (docs/people.md)."""
+    settings = PeopleSettings(enter_probability=0.5, enter_hold_s=0.1, exit_probability=0.3, exit_hold_s=0.1,
+                              min_window_frames=4, regain_s=2.0)
+    counter = PeopleCounter(level_model(), settings)
+    one, two = np.full((L, T), 0.03, np.float32), np.full((L, T), 0.09, np.float32)
+    first = [counter.update(one, True) for _ in range(80)]
+    assert all(st.regained == 1.0 for st in first)  # someone came into an empty room: no ramp
+    assert first[-1].one_person_confidence == pytest.approx(1.0 - first[-1].probability)
+    states = [counter.update(two, True) for _ in range(80)]
+    assert states[-1].people == 2 and states[-1].one_person_confidence == 1.0  # no position is published anyway
+    states = [counter.update(one, True) for _ in range(200)]
+    back = next(i for i, st in enumerate(states) if st.people == 1)
+    assert states[back].changed and states[back].regained == 0.0 and states[back].one_person_confidence == 0.0
+    regained = [st.regained for st in states[back:]]
+    assert regained[40] == pytest.approx(0.5) and all(np.diff(regained[:80]) > 0)  # linear over 2 s
+    assert set(regained[80:]) == {1.0}
+    # the count goes to nobody and someone comes in again: trusted at once, as before
+    counter.update(one, False)
+    assert counter.update(one, True).regained == 1.0
+
+
 def test_a_lost_report_is_no_evidence():
     counter = PeopleCounter(level_model(), PeopleSettings(min_window_frames=1))
     one = np.full((L, T), 0.03, np.float32)
