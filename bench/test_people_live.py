@@ -8,7 +8,7 @@ The emulator runs session 5 (a day neither model saw) with P2 walking and one ot
 comes and goes (`--absent-fraction 0.35 --others 1 --others-absent-fraction 0.5`, seed 445: the
 room is empty for its first 31 s, then holds 0, 1 and 2 people, 25 / 45 / 30 % of the time, 17
 changes in five minutes). Once the gateway streams, the empty room is measured while it is still
-empty (`POST /occupancy/background`, 5 s); then the stream is read. Each position is matched to
+empty (`POST /occupancy/background` with its default length, 10 s); then the stream is read. Each position is matched to
 the truth row of its superframe (`t` within 12 ms), and a superframe without one keeps the count
 the client last saw (and has no position); the figures are those of bench/test_people.py:
 seconds with the right count per true count, time to report each change, the two-people seconds
@@ -72,7 +72,7 @@ def test_people_count_live_against_the_emulators_truth(tmp_path, counting):
         gw, base = start_gateway(urls, model, tmp_path / "data", token=TOKEN,
                                  env={"PCC_PEOPLE_COUNTING": "true" if counting else "false"})
         wait_for_position(base, 90)
-        r = httpx.post(base + "/occupancy/background", json={"seconds": 5},
+        r = httpx.post(base + "/occupancy/background", json={},  # the default length (10 s), as an installer's
                        headers={"Authorization": f"Bearer {TOKEN}"}, timeout=10)
         assert r.status_code == 202, r.text
         deadline = time.monotonic() + 30
