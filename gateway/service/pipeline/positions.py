@@ -16,8 +16,8 @@ Quality, in [0, 1], is the product of
   `speed_baseline_s` (0.5 s; frame to frame, the chart's own noise of a few decimetres would look
   like 10 m/s): 1 up to `max_speed_mps` (people do not run through offices), then decaying as
   exp(-excess/vmax). Skipped until 0.2 s of history exist;
-* and, in the superframe pipeline, 1 - P(two or more people) while the count says one
-  (`pcc.runtime.people.PeopleState.one_person_confidence`, docs/people.md).
+* and, in the superframe pipeline, 1 - P(two or more people) while the count says one, rising back
+  over 2 s after it fell from two (`pcc.runtime.people.PeopleState.one_person_confidence`, docs/people.md).
 """
 
 from __future__ import annotations
