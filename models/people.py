@@ -118,6 +118,12 @@ def labelled_windows(residual: np.ndarray, people: np.ndarray, window_frames: in
 def simulate_set(spec: TrainingSet, window_frames: int = WINDOW_FRAMES,
                  step_frames: int = STEP_FRAMES) -> tuple[np.ndarray, np.ndarray]:
     """One session's labelled windows (simulated: body variants of P0, module docstring)."""
+    return labelled_windows(*simulate_residuals(spec), window_frames, step_frames)
+
+
+def simulate_residuals(spec: TrainingSet) -> tuple[np.ndarray, np.ndarray]:
+    """One session's per-frame residual (N, L, T) against its own empty room and its people (N,):
+    what the windows are cut from (bench/compare_people_count.py caches these to try windows)."""
     from pcc.simulator import load_person, simulate_recording
 
     rng = np.random.default_rng([spec.seed, 0x9E0])
@@ -131,8 +137,7 @@ def simulate_set(spec: TrainingSet, window_frames: int = WINDOW_FRAMES,
                                session=spec.session)
     tap = rec.meta.first_path_tap
     background = empty_room_background(align_reports(empty.cir, empty.extras["fp_index"], tap))
-    res = residuals(rec.cir, rec.extras["fp_index"], background, tap)
-    return labelled_windows(res, rec.people, window_frames, step_frames)
+    return residuals(rec.cir, rec.extras["fp_index"], background, tap), rec.people
 
 
 def fit_logistic(x: np.ndarray, y: np.ndarray, *, l2: float, seed: int = 0, max_iter: int = 200) -> tuple[np.ndarray, float]:
