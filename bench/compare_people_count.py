@@ -1,7 +1,7 @@
 """How the people count was chosen: training variants side by side (docs/people.md "What was tried", issue 30).
 
-    OMP_NUM_THREADS=1 nice python bench/compare_people_count.py --jobs 2      (about 20 minutes on two cores)
-    OMP_NUM_THREADS=1 python bench/compare_people_count.py --quick             (a smoke run, a couple of minutes)
+    OMP_NUM_THREADS=1 nice python bench/compare_people_count.py --jobs 2      (about 20 minutes on two cores, 12 of them simulating)
+    OMP_NUM_THREADS=1 python bench/compare_people_count.py --quick             (a smoke run, under a minute)
 
 The data, simulated once and cached in `--cache` (default build/people-count-exploration/):
 
