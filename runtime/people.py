@@ -8,7 +8,7 @@ to know when that is so, and say "two or more" instead of a confident wrong posi
 
 What it reads: the chart's own input, each link's residual against the room's empty room in the
 complex domain, `|aligned - background|` (`pcc.runtime.background`), averaged over the last
-`window_frames` superframes (0.5 s). One body changes each link at the delays of its own echoes
+`window_frames` superframes (the shipped model: 10, 0.25 s). One body changes each link at the delays of its own echoes
 and of the paths it shadows; a second body, somewhere else, changes other delays on other links,
 so the residual's shape over links and taps is not one body's. A small classifier trained offline
 on simulated recordings labelled only by how many people were in the room (`pcc.models.people`;
