@@ -65,6 +65,7 @@ from pcc.runtime.people import (  # noqa: E402
     PeopleSettings,
     count_metrics,
     crowd_metrics,
+    pooled_seconds_right,
 )
 from tests.support.people import crowd_recording  # noqa: E402
 
@@ -176,17 +177,12 @@ def confident(said: np.ndarray, confidence: np.ndarray) -> np.ndarray:
 
 def evaluate(model: CountModel, data: Data, settings: PeopleSettings) -> dict:
     """Seconds right (one, two), the 1 <-> 2 changes' delays and the confident proxy, all recordings."""
-    right = {1: [0.0, 0], 2: [0.0, 0]}
+    metrics = []
     delays, missed, conf_s, two_s = [], 0, 0, 0
     for residual, people in explore_data(data):
         said, confidence = run_counter(residual, people, model, settings)
         m = count_metrics(people, said)
-        for k in (1, 2):
-            pc = m["per_count"][k]
-            known = pc["seconds"] - pc["unknown_s"]
-            if known:
-                right[k][0] += pc["right"] * known
-                right[k][1] += known
+        metrics.append(m)
         d = [x for x, kind in zip(m["delays_s"], m["change_kinds"], strict=True) if kind == "count"]
         delays += [x for x in d if x is not None]
         missed += sum(x is None for x in d)
@@ -194,7 +190,8 @@ def evaluate(model: CountModel, data: Data, settings: PeopleSettings) -> dict:
         if c["seconds_two"]:
             two_s += c["seconds_two"]
             conf_s += int(round(c["confident_any"] * c["seconds_two"]))
-    return {"one_right": right[1][0] / max(right[1][1], 1), "two_right": right[2][0] / max(right[2][1], 1),
+    right = pooled_seconds_right(metrics)
+    return {"one_right": right[1] or 0.0, "two_right": right[2] or 0.0,
             "changes": len(delays) + missed, "missed": missed,
             "change_median_s": float(np.median(delays)) if delays else None,
             "change_max_s": float(np.max(delays)) if delays else None,

@@ -32,7 +32,7 @@ from pcc.gateway.replay_cli import replay_recording
 from pcc.gateway.service.gateway import SHIPPED_MODEL_DIR, find_default_model
 from pcc.models.people import door_taps, residuals
 from pcc.runtime.background import align_reports, empty_room_background
-from pcc.runtime.people import CountModel, PeopleSettings, count_metrics, count_people
+from pcc.runtime.people import CountModel, PeopleSettings, count_metrics, count_people, pooled_seconds_right
 from pcc.simulator import load_scenario
 from tests.support.people import crowd_recording
 from tests.support.require import require
@@ -89,19 +89,13 @@ def test_count_alone_on_unseen_sessions_and_people(recordings, model_dir):
     rows = {}
     for p_enter in (0.3, 0.5, 0.7, 0.9):
         settings = PeopleSettings(enter_probability=p_enter, exit_probability=min(0.3, p_enter * 0.6))  # holds: the defaults
-        right = {1: [0, 0], 2: [0, 0]}
-        delays = []
+        delays, metrics = [], []
         for residual, people in data.values():
             said, _ = count_people(residual, people > 0, model, settings, ignored=door_taps())
             m = count_metrics(people, said)
-            for k in (1, 2):
-                pc = m["per_count"][k]
-                known = pc["seconds"] - pc["unknown_s"]
-                if known:
-                    right[k][0] += pc["right"] * known
-                    right[k][1] += known
+            metrics.append(m)
             delays += [d for d, kind in zip(m["delays_s"], m["change_kinds"], strict=True) if d is not None and kind == "count"]
-        rows[p_enter] = {k: right[k][0] / right[k][1] for k in (1, 2)}
+        rows[p_enter] = pooled_seconds_right(metrics)
         print(f"| {p_enter} | {_pct(rows[p_enter][1])} | {_pct(rows[p_enter][2])} | "
               f"{np.median(delays):.2f} / {max(delays):.2f} |")
     default = rows[PeopleSettings().enter_probability]

@@ -34,7 +34,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -344,6 +344,21 @@ def count_metrics(truth: np.ndarray, predicted: np.ndarray, rate_hz: float = SUP
                         "right": float(np.mean(p_sec[known] == k)) if known.any() else None}
     return {"seconds": int(n_s), "per_count": per_count, "changes": int(len(changes)), "delays_s": delays,
             "change_kinds": kinds, "missed_changes": int(sum(d is None for d in delays))}
+
+
+def pooled_seconds_right(metrics: Iterable[dict], counts: Sequence[int] = (1, 2)) -> dict[int, float | None]:
+    """The seconds right per true count over several recordings' `count_metrics`, each weighted by
+    the seconds the count knew (None for a count no recording knew)."""
+    right = {k: 0.0 for k in counts}
+    known = {k: 0 for k in counts}
+    for m in metrics:
+        for k in counts:
+            pc = m["per_count"][k]
+            n = pc["seconds"] - pc["unknown_s"]
+            if n:
+                right[k] += pc["right"] * n
+                known[k] += n
+    return {k: right[k] / known[k] if known[k] else None for k in counts}
 
 
 #: a position "published as confident": coordinates, and at least this quality (most links fresh)

@@ -22,6 +22,7 @@ from pcc.runtime.people import (
     count_metrics,
     count_people,
     crowd_metrics,
+    pooled_seconds_right,
     window_features,
 )
 from pcc.simulator import load_person
@@ -147,8 +148,12 @@ def test_offline_count_and_its_metrics():
     delays = m["delays_s"]
     assert delays[0] == 0.0 and delays[3] == 0.0  # presence's own changes: the same frame here
     assert 0.25 <= delays[1] <= 1.0 and 0.5 <= delays[2] <= 1.5
-    # a count that never speaks: no second known, every change missed
+    # pooled over recordings, weighted by the seconds known: a recording the count never knew adds nothing
     never = count_metrics(truth, np.full(len(truth), -1))
+    pooled = pooled_seconds_right([m, never, m])
+    assert pooled[1] == pytest.approx(m["per_count"][1]["right"]) and pooled[2] == pytest.approx(m["per_count"][2]["right"])
+    assert pooled_seconds_right([never]) == {1: None, 2: None}
+    # a count that never speaks: no second known, every change missed
     assert never["per_count"][1]["right"] is None and never["per_count"][1]["unknown_s"] == never["per_count"][1]["seconds"]
     assert never["missed_changes"] == 5
     # "no confident wrong position": seconds with two people and coordinates of quality >= 0.5
