@@ -130,9 +130,7 @@ class RoomMonitor:
         self._live_mean: np.ndarray | None = None
         self._live_n = 0
         self._alpha = 1.0 / (ENVIRONMENT_TAU_S * rate_hz)
-        #: the last epoch `update` saw and what the detector aligned of it (`aligned_reports`)
-        self._aligned_epoch: Epoch | None = None
-        self._aligned: AlignedReports | None = None
+        self._aligned_epoch: Epoch | None = None  # the last epoch `update` saw (`aligned_reports`)
 
     # ----- per epoch (inference thread) -----------------------------------------------------
     def update(self, epoch: Epoch) -> PresenceState:
@@ -142,7 +140,7 @@ class RoomMonitor:
         fp_index = epoch.diag["fp_index"]
         # with FP_INDEX the detector works on residuals, which a lively room moves less (issue 33)
         state = d.update(epoch.cir, epoch.usable_mask, fp_index, epoch.link_mask, magnitudes=mag)
-        self._aligned_epoch, self._aligned = epoch, d.last_aligned
+        self._aligned_epoch = epoch
         if state.changed and not d.learning:
             self.flips.flip(epoch.t, state.present)
             if self.flips.suspect:
@@ -167,7 +165,7 @@ class RoomMonitor:
         if chart_bg is not None and self.chart_background_wanted:
             # only superframes presence is sure are empty teach the chart its empty room
             chart_bg.update(epoch, empty=True if d.confident_empty else (False if state.present else None),
-                            aligned=self._aligned)
+                            aligned=d.last_aligned)
         self.last_t = epoch.t
         if state.changed or self.t_changed is None:
             self.t_changed = epoch.t
@@ -177,7 +175,7 @@ class RoomMonitor:
         """`epoch`'s reports as the presence detector aligned them in `update(epoch)`, for the
         chart's preprocessing (one alignment a superframe, not two); None when the detector took
         the magnitude path, or when `epoch` is not the one `update` saw last."""
-        return self._aligned if epoch is self._aligned_epoch else None
+        return self.detector.last_aligned if epoch is self._aligned_epoch else None
 
     def _track_room(self, mag: np.ndarray) -> None:
         if self._live_mean is None:
