@@ -22,7 +22,8 @@ process alone (its CPU from /proc/PID/stat, all threads):
 
 The load average is printed beside each phase: on a shared machine a busy spell shows there.
 `--quick` shortens every phase (a smoke run, figures not for the docs). `--profile S` runs py-spy
-on the gateway for S seconds (flame graph and a top listing in build/board-profile/).
+on the gateway for S seconds (its raw samples in build/board-profile/; BOARD_PROFILE_GIL=1: only the
+thread holding the GIL, so Python's own CPU without the waits for it).
 """
 
 from __future__ import annotations
@@ -297,7 +298,8 @@ def profile(pid: int, seconds: float, work: Path) -> dict:
     raw = folder / "gateway.txt"
     py_spy = Path(sys.executable).with_name("py-spy")
     subprocess.run([str(py_spy), "record", "--pid", str(pid), "--duration", str(int(seconds)), "--rate", "250",
-                    "--format", "raw", "--output", str(raw), "--threads", "--nonblocking"],
+                    "--format", "raw", "--output", str(raw), "--threads", "--nonblocking",
+                    *(["--gil"] if os.environ.get("BOARD_PROFILE_GIL") else [])],
                    check=True, capture_output=True)
     return {"raw": str(raw)}
 

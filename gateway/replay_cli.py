@@ -156,7 +156,7 @@ async def replay_recording(path: Path, model_dir: Path | None, speed: float | No
         "fps": round(frames / elapsed, 2) if elapsed > 0 else 0.0,
         "cpu_ms_per_frame": round(cpu_s * 1e3 / frames, 4) if frames else None,
         # preprocessing + the onnxruntime call inside the pipeline, to set beside the bare call
-        "model_ms_p50": round(float(np.percentile(charts.compute_ms, 50)), 4) if charts.compute_ms else None,
+        "model_ms_p50": charts.compute_ms.percentiles((50,), digits=4)[0],
         "latency_ms_p50": round(float(np.percentile(latencies, 50)), 3) if latencies else None,
         "latency_ms_p99": round(float(np.percentile(latencies, 99)), 3) if latencies else None,
         "speed": "max" if speed is None else speed,

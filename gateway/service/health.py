@@ -7,13 +7,12 @@ One pydantic model for both transports, so the OpenAPI document describes what /
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from typing import Any, Literal
 
-import numpy as np
 from pydantic import BaseModel, Field
 
 from pcc.gateway.contract import LinkHealth, NodeHealth, SuperframeHealth
+from pcc.gateway.service.pipeline.latency import MillisecondsWindow
 
 
 class ActiveTransform(BaseModel):
@@ -53,20 +52,21 @@ class InferenceHealth(BaseModel):
     inline: bool | None = Field(None, description="the model runs inline where epochs arrive (no inference thread)")
 
     @classmethod
-    def of(cls, worker, charts, position_ms: Sequence[float], *, threads: int,
-           position_complete_ms: Sequence[float] = ()) -> InferenceHealth:
+    def of(cls, worker, charts, position_ms: MillisecondsWindow, *, threads: int,
+           position_complete_ms: MillisecondsWindow | None = None) -> InferenceHealth:
         """From the superframe worker's `WorkerStats`, the pipeline's `ChartStats` and the
-        publisher's last report -> published window."""
+        publisher's last report -> published windows."""
         w = worker.stats
+        latency, emit, compute = (charts.latency_ms.percentiles(), charts.emit_ms.percentiles(),
+                                  charts.compute_ms.percentiles())
+        position = position_ms.percentiles()
+        complete = position_complete_ms.percentiles() if position_complete_ms is not None else (None, None)
         return cls(submitted=w.submitted, processed=charts.processed, uncharted=charts.uncharted, skipped=w.skipped,
                    errors=w.errors, last_error=w.last_error, nonfinite_charts=charts.nonfinite_charts,
-                   latency_ms_p50=percentile_ms(charts.latency_ms, 50), latency_ms_p99=percentile_ms(charts.latency_ms, 99),
-                   from_emit_ms_p50=percentile_ms(charts.emit_ms, 50), from_emit_ms_p99=percentile_ms(charts.emit_ms, 99),
-                   compute_ms_p50=percentile_ms(charts.compute_ms, 50), compute_ms_p99=percentile_ms(charts.compute_ms, 99),
-                   threads=threads, position_ms_p50=percentile_ms(position_ms, 50),
-                   position_ms_p99=percentile_ms(position_ms, 99), inline=worker.inline,
-                   position_complete_ms_p50=percentile_ms(position_complete_ms, 50),
-                   position_complete_ms_p99=percentile_ms(position_complete_ms, 99))
+                   latency_ms_p50=latency[0], latency_ms_p99=latency[1], from_emit_ms_p50=emit[0],
+                   from_emit_ms_p99=emit[1], compute_ms_p50=compute[0], compute_ms_p99=compute[1],
+                   threads=threads, position_ms_p50=position[0], position_ms_p99=position[1], inline=worker.inline,
+                   position_complete_ms_p50=complete[0], position_complete_ms_p99=complete[1])
 
 
 class ClientsHealth(BaseModel):
@@ -209,9 +209,3 @@ class HealthMessage(GatewayHealth):
 
     type: Literal["health"] = "health"
 
-
-def percentile_ms(values: Sequence[float], q: float, digits: int = 3) -> float | None:
-    """The q-th percentile of a window of milliseconds, rounded; None for an empty window."""
-    if not values:
-        return None
-    return round(float(np.percentile(np.asarray(values), q)), digits)

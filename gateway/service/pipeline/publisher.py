@@ -21,8 +21,8 @@ from collections import deque
 
 from pcc.gateway.service.bus import Bus
 from pcc.gateway.service.events import PositionEvent
-from pcc.gateway.service.pipeline.latency import LatencyHistograms
-from pcc.gateway.service.pipeline.superframe import LATENCY_WINDOW, SuperframeOutput
+from pcc.gateway.service.pipeline.latency import LatencyHistograms, MillisecondsWindow
+from pcc.gateway.service.pipeline.superframe import SuperframeOutput
 from pcc.gateway.service.store.position_log import PositionLog
 from pcc.gateway.service.zones.service import ZoneService
 
@@ -37,11 +37,11 @@ class Publisher:
         self.published = 0
         self._pub_times: deque[float] = deque(maxlen=400)
         # last report -> position handed to the bus, the figure the pipeline is judged by
-        self.position_ms: deque[float] = deque(maxlen=LATENCY_WINDOW)
+        self.position_ms = MillisecondsWindow()
         # the same for superframes with every one of the mesh's `n_links` links fresh: what the
         # pipeline costs, without the wait for a report lost on air (released a superframe later)
         self.n_links = n_links
-        self.position_complete_ms: deque[float] = deque(maxlen=LATENCY_WINDOW)
+        self.position_complete_ms = MillisecondsWindow()
         self._loop: asyncio.AbstractEventLoop | None = None
         self._loop_thread: int | None = None
         self._outbox: deque[SuperframeOutput] = deque()

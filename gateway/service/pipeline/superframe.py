@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import dataclasses
 import time
-from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -24,7 +23,7 @@ import numpy as np
 from pcc.gateway.contract import Epoch
 from pcc.gateway.service.events import OccupancyEvent, Position, PositionEvent, ZoneEvent
 from pcc.gateway.service.pipeline.inference import LoadedModel
-from pcc.gateway.service.pipeline.latency import LatencyHistograms
+from pcc.gateway.service.pipeline.latency import LatencyHistograms, MillisecondsWindow
 from pcc.gateway.service.pipeline.people_count import PeopleStage
 from pcc.gateway.service.pipeline.positions import PositionEstimator, Transform
 from pcc.gateway.service.pipeline.room_monitor import RoomMonitor
@@ -33,8 +32,6 @@ from pcc.runtime.environment import InputStats
 from pcc.runtime.people import PeopleState
 from pcc.runtime.presence import PresenceState
 
-#: superframes the latency windows of /health keep
-LATENCY_WINDOW = 2000
 ALWAYS_PRESENT = PresenceState(present=True, score=float("nan"), changed=False)
 
 
@@ -45,18 +42,14 @@ class SuperframeOutput:
     occupancy: OccupancyEvent | None  # presence or the count changed with this superframe (or the last one published)
 
 
-def _window() -> deque[float]:
-    return deque(maxlen=LATENCY_WINDOW)
-
-
 @dataclass
 class ChartStats:
     processed: int = 0  # charts computed
     uncharted: int = 0  # nobody there (presence said so): no chart
     nonfinite_charts: int = 0  # charts with NaN or inf: no position
-    latency_ms: deque[float] = field(default_factory=_window)  # last report -> chart
-    compute_ms: deque[float] = field(default_factory=_window)  # preprocessing + onnxruntime alone
-    emit_ms: deque[float] = field(default_factory=_window)  # epoch released by the ring buffer -> chart
+    latency_ms: MillisecondsWindow = field(default_factory=MillisecondsWindow)  # last report -> chart
+    compute_ms: MillisecondsWindow = field(default_factory=MillisecondsWindow)  # preprocessing + onnxruntime alone
+    emit_ms: MillisecondsWindow = field(default_factory=MillisecondsWindow)  # epoch released by the ring buffer -> chart
 
 
 class SuperframePipeline:
