@@ -65,7 +65,7 @@ EpochCallback = Callable[[Epoch], None] | Callable[[Epoch], Awaitable[None]]
 # a report's diagnostics as the ring buffer stores them: DIAG_FIELDS, in order, are CirReport's own names
 _diag_record = operator.attrgetter(*DIAG_FIELDS)
 _FINAL, _LDE_ERROR = int(CirFlags.FINAL), int(CirFlags.LDE_ERROR)
-_METERS_EVERY_S = 0.05  # the rate meters keep at most 20 samples a second: updating them more often is waste
+_METERS_EVERY_S = 0.25  # 21 rate meters (epochs, links, nodes) over a 2 s window: 8 samples each are plenty, and 20 a second cost 10 calls a superframe
 
 
 def name_os_thread(name: str) -> None:
