@@ -7,8 +7,9 @@ can give without any positioning system ("now two of us walk for two minutes"). 
 from is `pcc.runtime.people.window_features` of the residual against each recording's own empty
 room, the chart's input, exactly as the gateway computes it (`PeopleCounter`).
 
-The simulated training set (`simulate_training_set`): one recording per session (seeded days in
-the office, none of the bench's), the labelled walker and one or two others coming and going, so
+The simulated training set (`simulate_set`): one recording per session (seeded days in
+the office, none of the bench's; every second one in the office at its lively end,
+`office-lively`, issue 33), the labelled walker and one or two others coming and going, so
 that windows hold one, two and three people. Every walker is P0 with a body and a pace drawn
 around P0's (`body_variant`: radius, height, reflectivity, speed), and every window's residual is
 scaled by a drawn gain (`gain_sigma`): the classifier is to learn the residual's shape, not how
@@ -52,6 +53,7 @@ class TrainingSet:
     others: int = 1
     absent_fraction: float = 0.35
     others_absent_fraction: float = 0.5
+    scenario: str = "office"  # the room: "office-lively" is the same office at the lively end (issue 33)
 
 
 @dataclass
@@ -69,9 +71,18 @@ class PeopleTrainConfig:
     ignored_share: float = 0.5
 
 
-def default_sets(n_sessions: int = 12, minutes: float = 5.0, first_session: int = 10) -> list[TrainingSet]:
-    """Sessions `first_session`.. (the bench uses 1-7), every third one with two others (three people)."""
-    return [TrainingSet(session=s, seed=200 + s, minutes=minutes, others=2 if k % 3 == 2 else 1)
+#: every LIVELY_EVERY-th training session is simulated in the lively office (liveliness 1, its
+#: diffuse tail): trained on the office alone, the count called one walker two in most of a lively
+#: room's seconds, and the gateway then withheld the chart (issue 33, docs/people.md)
+LIVELY_EVERY = 2
+
+
+def default_sets(n_sessions: int = 12, minutes: float = 5.0, first_session: int = 10,
+                 lively_every: int = LIVELY_EVERY) -> list[TrainingSet]:
+    """Sessions `first_session`.. (the bench uses 1-7), every third one with two others (three
+    people), every `lively_every`-th one (0: none) in the lively office."""
+    return [TrainingSet(session=s, seed=200 + s, minutes=minutes, others=2 if k % 3 == 2 else 1,
+                        scenario="office-lively" if lively_every and k % lively_every == lively_every - 1 else "office")
             for k, s in enumerate(range(first_session, first_session + n_sessions))]
 
 
@@ -130,10 +141,10 @@ def simulate_residuals(spec: TrainingSet) -> tuple[np.ndarray, np.ndarray]:
     p0 = load_person("P0")
     walker = body_variant(p0, rng)
     others = [body_variant(p0, rng) for _ in range(spec.others)]
-    rec = simulate_recording("office", walker, minutes=spec.minutes, seed=spec.seed, pdr=False, session=spec.session,
+    rec = simulate_recording(spec.scenario, walker, minutes=spec.minutes, seed=spec.seed, pdr=False, session=spec.session,
                              others=spec.others, absent_fraction=spec.absent_fraction,
                              others_absent_fraction=spec.others_absent_fraction, other_people=others)
-    empty = simulate_recording("office", None, minutes=EMPTY_ROOM_S / 60, seed=spec.seed + 1000, pdr=False,
+    empty = simulate_recording(spec.scenario, None, minutes=EMPTY_ROOM_S / 60, seed=spec.seed + 1000, pdr=False,
                                session=spec.session)
     tap = rec.meta.first_path_tap
     background = empty_room_background(align_reports(empty.cir, empty.extras["fp_index"], tap))
