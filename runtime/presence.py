@@ -449,6 +449,9 @@ class PresenceDetector:
         self.rebaselines = 0
         self.relearns = 0  # backgrounds given up because they did not fit the receiver noise
         self.problem: str | None = None  # why the last one was given up
+        # the last one was given up for what it held (captured with someone moving), not for how
+        # the detector decided with it (a room that kept moving while "empty", a walker lost)
+        self.problem_was_capture = False
         self.background_age_s = 0.0  # since the background was last (re)learnt from scratch
 
     def _blank(self) -> Background:
@@ -485,10 +488,11 @@ class PresenceDetector:
         self._learn_reference = None
         self._previous = None  # the noise is measured on the new background's features from now on
 
-    def relearn(self, reason: str) -> None:
+    def relearn(self, reason: str, *, capture_wrong: bool = False) -> None:
         """Give the empty room up (it does not fit this room: `reason`) and learn a new one, as
         without one: not knowing until the room moves or is learnt. The taps known to move by
-        themselves stay left out."""
+        themselves stay left out. `capture_wrong`: the empty room itself held someone (its spread),
+        rather than the decisions made with it failing (`problem_was_capture`)."""
         self._follow_settings(None)
         self.background = self._with_ignored(self._blank(), self.background.nuisance)
         self._previous = None
@@ -503,6 +507,7 @@ class PresenceDetector:
         self._above_s = self._below_s = 0.0
         self.relearns += 1
         self.problem = reason
+        self.problem_was_capture = capture_wrong
         self.background_age_s = 0.0
 
     def _with_ignored(self, background: Background, carried: np.ndarray | None = None) -> Background:
@@ -637,7 +642,7 @@ class PresenceDetector:
             self.variation = round(upper_quartile_of_links(ratio), 3)
             if self.variation > s.empty_variation_max:
                 self.relearn(f"the empty room's spread is {self.variation:.1f}x the receiver noise (at most "
-                             f"{s.empty_variation_max:g}x): it was captured with someone moving")
+                             f"{s.empty_variation_max:g}x): it was captured with someone moving", capture_wrong=True)
 
     # ----- the state ----------------------------------------------------------------------------
     def _moving(self, m: np.ndarray, lagged: np.ndarray | None) -> bool:

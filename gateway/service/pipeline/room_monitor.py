@@ -141,7 +141,9 @@ class RoomMonitor:
         # with FP_INDEX the detector works on residuals, which a lively room moves less (issue 33)
         state = d.update(epoch.cir, epoch.usable_mask, fp_index, epoch.link_mask, magnitudes=mag)
         self._aligned_epoch = epoch
-        if state.changed and not d.learning:
+        # while the operator captures the empty room, nobody is there to lose: a lively room's
+        # flips then relearnt it and aborted the capture (issue 33)
+        if state.changed and not d.learning and self._capture_frames is None:
             self.flips.flip(epoch.t, state.present)
             if self.flips.suspect:
                 d.relearn(f"presence lost a walker {len(self.flips.flips)} times within {self.flips.window_s:g} s "
@@ -189,13 +191,23 @@ class RoomMonitor:
         self.flips.chart(t, chart)
 
     def _gave_up_background(self) -> None:
-        """The detector gave its empty room up: so does the chart, and neither file is loaded again."""
+        """The detector gave its empty room up. The chart gives up its own too, unless the
+        operator captured it (POST /occupancy/background, checked then) and the detector's reason
+        was how it decided, not what the capture held: in a lively room a drawn day's presence can
+        lose a walker and relearn, and the chart, back on the training day's empty room, was then
+        0.3-1.2 m worse (issue 33, docs/presence.md). Neither file is loaded again."""
         self._relearns_seen = self.detector.relearns
         self.flips.reset()
         log.warning("presence: %s; learning the empty room again", self.detector.problem)
         set_aside(self.background_path)
-        if self.chart_background is not None:
-            self.chart_background.forget()
+        chart = self.chart_background
+        if chart is None or self._capture_frames is not None:  # a capture under way decides the chart's
+            return
+        if chart.source == "captured" and not self.detector.problem_was_capture:
+            log.warning("the chart keeps the empty room captured for it: presence gave its own up for how it "
+                        "decided, not for what the capture held")
+            return
+        chart.forget()
 
     # ----- the empty room ---------------------------------------------------------------------
     def capture_background(self, seconds: float) -> threading.Event:

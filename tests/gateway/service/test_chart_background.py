@@ -186,3 +186,53 @@ def test_the_room_hands_on_what_presence_aligned_of_this_superframe_only(tmp_pat
     f.usable_mask, f.t = f.link_mask, 0.0
     room.update(f)
     assert room.detector.background.reference is None and room.aligned_reports(f) is None
+
+
+def _captured_room():
+    from pcc.gateway.service.pipeline.room_monitor import RoomMonitor
+
+    room = RoomMonitor(n_links=L, n_taps=T, rate_hz=RATE_HZ, background_path=None, chart_background=tracker())
+    room.chart_background_wanted = True
+    done = room.capture_background(2.0)
+    for i in range(round(3.0 * RATE_HZ)):
+        f = frame()
+        f.usable_mask, f.t = f.link_mask, i / RATE_HZ
+        room.update(f)
+    assert done.is_set() and room.chart_background.source == "captured"
+    return room
+
+
+def _relearn(room, *, capture_wrong: bool) -> None:
+    room.detector.relearn("a test's reason", capture_wrong=capture_wrong)
+    f = frame()
+    f.usable_mask, f.t = f.link_mask, 10.0
+    room.update(f)  # the room notices the detector's relearn on its next superframe
+
+
+def test_a_captured_chart_background_outlives_a_relearn_for_how_presence_decided():
+    """Presence gives its empty room up for what it held (captured with someone moving): the
+    chart's capture goes too. For how it decided (a room that kept moving while "empty", a walker
+    lost): the operator's capture stays, the chart does not fall back to the training day's."""
+    room = _captured_room()
+    _relearn(room, capture_wrong=False)
+    assert room.detector.relearns == 1 and room.chart_background.source == "captured"
+    _relearn(room, capture_wrong=True)
+    assert room.detector.relearns == 2 and room.chart_background.source is None
+
+
+def test_a_relearn_while_the_operator_captures_the_empty_room_leaves_the_capture_running():
+    """Presence giving its empty room up during a capture (a lively room's flips did) no longer
+    aborts the chart's capture: the capture decides the chart's empty room."""
+    from pcc.gateway.service.pipeline.room_monitor import RoomMonitor
+
+    room = RoomMonitor(n_links=L, n_taps=T, rate_hz=RATE_HZ, background_path=None, chart_background=tracker())
+    room.chart_background_wanted = True
+    done = room.capture_background(2.0)
+    for i in range(round(3.0 * RATE_HZ)):
+        if i == 20:
+            room.detector.relearn("a test's reason")
+        f = frame()
+        f.usable_mask, f.t = f.link_mask, i / RATE_HZ
+        room.update(f)
+    assert room.detector.relearns >= 1
+    assert done.is_set() and room.chart_background.source == "captured"
