@@ -26,12 +26,7 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from pcc.models.robustness import (  # noqa: E402
-    pdr_validation_loss,
-    refit_scores,
-    simulate_change,
-    simulate_empty_room,
-)
+from pcc.models.robustness import pdr_validation_loss, refit_scores, simulate_change, simulate_empty_room  # noqa: E402
 
 SELECTION_SESSION = 5  # P0's other day: not one of the test days 1-4
 SELECTION_SEED = 20  # the walk's seed, as bench/compare_robustness.py's selection recording
