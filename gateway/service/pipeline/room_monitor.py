@@ -131,6 +131,7 @@ class RoomMonitor:
         self._live_n = 0
         self._alpha = 1.0 / (ENVIRONMENT_TAU_S * rate_hz)
         self._aligned_epoch: Epoch | None = None  # the last epoch `update` saw (`aligned_reports`)
+        self._last_present: bool | None = None  # what `update` returned last
 
     # ----- per epoch (inference thread) -----------------------------------------------------
     def update(self, epoch: Epoch) -> PresenceState:
@@ -152,6 +153,9 @@ class RoomMonitor:
         if d.relearns != self._relearns_seen:
             self._gave_up_background()
         if self._capture_frames is not None:  # read without the lock: set by one call, rarely
+            # while the operator has the empty room measured, presence is not decided: the lively
+            # office's empty room read as "present" in most of a capture (issue 33, docs/presence.md)
+            state = PresenceState(None, state.score, self._last_present is not None)
             with self._lock:
                 if self._capture_frames is not None:  # the operator keeps the room empty meanwhile
                     self._capture_seen += 1
@@ -169,6 +173,9 @@ class RoomMonitor:
             chart_bg.update(epoch, empty=True if d.confident_empty else (False if state.present else None),
                             aligned=d.last_aligned)
         self.last_t = epoch.t
+        if state.present != self._last_present and not state.changed:  # e.g. the first one after a capture
+            state = PresenceState(state.present, state.score, True)
+        self._last_present = state.present
         if state.changed or self.t_changed is None:
             self.t_changed = epoch.t
         return state

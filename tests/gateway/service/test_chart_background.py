@@ -236,3 +236,28 @@ def test_a_relearn_while_the_operator_captures_the_empty_room_leaves_the_capture
         room.update(f)
     assert room.detector.relearns >= 1
     assert done.is_set() and room.chart_background.source == "captured"
+
+
+def test_presence_is_not_decided_while_the_operator_captures_the_empty_room():
+    """During a capture presence says neither (the operator vouches for an empty room, which is
+    being measured), even where its old empty room would call this one occupied (here: something
+    new stands in it, as furniture moved); at its end the room is empty, reported as a change."""
+    from pcc.gateway.service.pipeline.room_monitor import RoomMonitor
+    from pcc.runtime.presence import Background
+
+    room = RoomMonitor(n_links=L, n_taps=T, rate_hz=RATE_HZ, background_path=None, chart_background=tracker())
+    empty = [frame() for _ in range(800)]
+    room.detector.set_background(Background.fit(np.stack([f.cir for f in empty]), 12, first_path_tap=FIRST,
+                                                fp_index=np.stack([f.diag["fp_index"] for f in empty])))
+    done = room.capture_background(2.0)
+    states = []
+    for i in range(round(3.0 * RATE_HZ)):
+        f = frame(person=True)  # a new, still echo: the old empty room's detector calls it present
+        f.usable_mask, f.t = f.link_mask, i / RATE_HZ
+        states.append(room.update(f))
+        if done.is_set():
+            break
+    assert done.is_set() and room.capture.state == "done", room.capture
+    assert room.detector.present is not None  # the detector itself went on deciding meanwhile
+    assert all(s.present is None for s in states[:-1]), [s.present for s in states]
+    assert states[0].changed is False and states[-1].present is False and states[-1].changed
