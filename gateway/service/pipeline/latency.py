@@ -37,6 +37,7 @@ class LatencyHistograms:
         yield from self.inference.collect()
         yield from self.pipeline.collect()
 
+
 class MillisecondsWindow:
     """`append(ms)`; `len()`; `percentiles((50, 99))` -> rounded values (None each while empty).
 

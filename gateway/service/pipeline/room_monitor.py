@@ -142,9 +142,10 @@ class RoomMonitor:
         # with FP_INDEX the detector works on residuals, which a lively room moves less (issue 33)
         state = d.update(epoch.cir, epoch.usable_mask, fp_index, epoch.link_mask, magnitudes=mag)
         self._aligned_epoch = epoch
+        capturing = self._capture_frames is not None  # read without the lock: set by one call, rarely
         # while the operator captures the empty room, nobody is there to lose: a lively room's
         # flips then relearnt it and aborted the capture (issue 33)
-        if state.changed and not d.learning and self._capture_frames is None:
+        if state.changed and not d.learning and not capturing:
             self.flips.flip(epoch.t, state.present)
             if self.flips.suspect:
                 d.relearn(f"presence lost a walker {len(self.flips.flips)} times within {self.flips.window_s:g} s "
@@ -152,10 +153,10 @@ class RoomMonitor:
                 state = PresenceState(d.present, state.score, True)
         if d.relearns != self._relearns_seen:
             self._gave_up_background()
-        if self._capture_frames is not None:  # read without the lock: set by one call, rarely
+        if capturing:
             # while the operator has the empty room measured, presence is not decided: the lively
             # office's empty room read as "present" in most of a capture (issue 33, docs/presence.md)
-            state = PresenceState(None, state.score, self._last_present is not None)
+            state = PresenceState(None, state.score, False)
             with self._lock:
                 if self._capture_frames is not None:  # the operator keeps the room empty meanwhile
                     self._capture_seen += 1
@@ -163,7 +164,7 @@ class RoomMonitor:
                         self._capture_frames.append((epoch.cir.copy(), np.array(fp_index, copy=True)))
                         self._capture_fresh.append(np.asarray(epoch.link_mask, bool))
                     if len(self._capture_frames) >= self._capture_needed and self._finish_capture():
-                        state = PresenceState(False, state.score, state.changed or state.present is not False)
+                        state = PresenceState(False, state.score, False)
                     elif self._capture_frames is not None and self._capture_seen >= 2 * self._capture_needed:
                         self._refuse_capture(f"links were lost in {self._capture_seen - len(self._capture_frames)} "
                                              f"of {self._capture_seen} superframes")
@@ -173,8 +174,8 @@ class RoomMonitor:
             chart_bg.update(epoch, empty=True if d.confident_empty else (False if state.present else None),
                             aligned=d.last_aligned)
         self.last_t = epoch.t
-        if state.present != self._last_present and not state.changed:  # e.g. the first one after a capture
-            state = PresenceState(state.present, state.score, True)
+        # `changed` of what is reported, which a capture overrides: the detector's own is of its verdict
+        state = PresenceState(state.present, state.score, bool(state.present != self._last_present))
         self._last_present = state.present
         if state.changed or self.t_changed is None:
             self.t_changed = epoch.t
