@@ -26,7 +26,7 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from pcc.models.robustness import pdr_validation_loss, refit_scores, simulate_change, simulate_empty_room  # noqa: E402
+from pcc.models.robustness import pdr_validation_loss, refit_scores, simulate_day  # noqa: E402
 
 SELECTION_SESSION = 5  # P0's other day: not one of the test days 1-4
 SELECTION_SEED = 20  # the walk's seed, as bench/compare_robustness.py's selection recording
@@ -47,9 +47,7 @@ def test_days(model: Path, work: Path, scenario: str, minutes: float) -> dict[st
     for person, seed in TEST_PEOPLE:
         scores = []
         for day in TEST_DAYS:
-            empty = simulate_empty_room(work / f"empty-s{day}.h5", None, session=day, base=scenario)
-            rec = simulate_change(work / f"{person}-s{day}-{minutes:g}min.h5", None, person, minutes, seed,
-                                  session=day, base=scenario)
+            rec, empty = simulate_day(work, person, seed, day, minutes=minutes, base=scenario)
             s = refit_scores(model, rec, (), empty_room=empty)["model"]
             scores.append((s["mae_m"], s["ce90_m"]))
         out[person] = tuple(round(float(v), 3) for v in np.mean(scores, axis=0))
@@ -69,10 +67,8 @@ def main(argv: list[str] | None = None) -> dict:
     args = ap.parse_args(argv)
     work = args.work / args.scenario
     work.mkdir(parents=True, exist_ok=True)
-    selection = simulate_change(work / f"P0-s{SELECTION_SESSION}-{args.selection_minutes:g}min.h5", None, "P0",
-                                args.selection_minutes, SELECTION_SEED, session=SELECTION_SESSION, base=args.scenario)
-    empty = simulate_empty_room(work / f"empty-s{SELECTION_SESSION}.h5", None, session=SELECTION_SESSION,
-                                base=args.scenario)
+    selection, empty = simulate_day(work, "P0", SELECTION_SEED, SELECTION_SESSION, minutes=args.selection_minutes,
+                                    base=args.scenario)
     rows = {str(m): label_free(m, selection, empty) for m in args.models}
     chosen = min(rows, key=lambda m: (rows[m]["other_day_pdr_loss"], rows[m]["seed"]))
     result: dict = {"scenario": args.scenario, "selection_session": SELECTION_SESSION, "models": rows, "chosen": chosen}

@@ -32,7 +32,7 @@ sys.path.insert(0, str(REPO))
 from pcc.dataset import Recording, read_recording, write_recording  # noqa: E402
 from pcc.gateway.replay_cli import replay_recording  # noqa: E402
 from pcc.gateway.service.events import PositionEvent  # noqa: E402
-from pcc.models.robustness import simulate_change, simulate_empty_room  # noqa: E402
+from pcc.models.robustness import simulate_day  # noqa: E402
 from pcc.simulator import load_scenario  # noqa: E402
 
 PEOPLE = (("P1", 1), ("P2", 2))
@@ -111,9 +111,7 @@ def main(argv: list[str] | None = None) -> dict:
         for person, seed in PEOPLE:
             rows = {False: [], True: []}
             for day in days:
-                empty = simulate_empty_room(rec_dir / f"empty-s{day}.h5", None, session=day, base=scenario)
-                walk = simulate_change(rec_dir / f"{person}-s{day}-{args.minutes:g}min.h5", None, person, args.minutes,
-                                       seed, session=day, base=scenario)
+                walk, empty = simulate_day(rec_dir, person, seed, day, minutes=args.minutes, base=scenario)
                 both = empty_then_walk(empty, walk, work / f"{person}-s{day}-empty-first.h5")
                 for smoothing in (False, True):
                     rows[smoothing].append(served_scores(both, model, smoothing=smoothing, scenario=scenario))

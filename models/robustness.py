@@ -101,6 +101,17 @@ def simulate_empty_room(out: Path, kind: str | None, *, session: int = 0, minute
     return _simulate_cached(out, scen, "none", minutes, seed, session=session, others=0, pdr=False)
 
 
+def simulate_day(work: Path, person: str, seed: int, session: int, *, minutes: float,
+                 base: str = "office") -> tuple[Path, Path]:
+    """One drawn day's walk of `person` and that day's empty room, cached in `work` under the names
+    bench/test_robustness.py gives them (`P1-s3-3min.h5`, `empty-s3.h5`), so other benches reuse its
+    recordings: (walk, empty room)."""
+    empty = simulate_empty_room(work / f"empty-s{session}.h5", None, session=session, base=base)
+    walk = simulate_change(work / f"{person}-s{session}-{minutes:g}min.h5", None, person, minutes, seed,
+                           session=session, base=base)
+    return walk, empty
+
+
 def _chart(model_dir: str | Path, data_path: str | Path, *, with_position: bool, empty_room: str | Path | None = None):
     model = load_model_dir(model_dir)
     pre = CirPreprocessor.from_model_info(model.info)
