@@ -61,16 +61,21 @@ def test_presence_on_unseen_sessions(room, least_right):
             "magnitudes": Background.fit(empty.cir, settings.window_frames), "learnt": None}
     for how, declared in MODES:
         total = totals[how, declared] = {"seconds": 0, "right": 0.0, "changes": 0, "detected": 0, "missed": 0,
-                                         "delays": []}
+                                         "delays": [], "decided_right": 0.0, "unknown_s": 0}
         for person, session, _ in CASES:
             walk, backgrounds = recordings[person, session]
             t0 = time.perf_counter()
             # "learnt": the gateway's detector, its constants its own (residual ones once it sees FP_INDEX)
             chosen = {"measured": residual, "magnitudes": settings, "learnt": None}[how]
-            present, _ = detect(walk.cir, backgrounds[how], chosen,
-                                ignore=ignore if declared else None, fp_index=walk.extras["fp_index"])
+            known = np.zeros(len(walk.cir), bool)
+            present, _ = detect(walk.cir, backgrounds[how], chosen, ignore=ignore if declared else None,
+                                fp_index=walk.extras["fp_index"], known_out=known)
             us = (time.perf_counter() - t0) / len(walk.cir) * 1e6
             m = presence_metrics(walk.present, present)
+            # as the gateway reports it: the seconds it did not know (null) left out, and counted
+            decided = presence_metrics(walk.present, present, known=known)
+            total["decided_right"] += decided["seconds_right"] * (decided["seconds"] - decided["unknown_s"])
+            total["unknown_s"] += decided["unknown_s"]
             rows.append((person, session, how, declared, m, us))
             total["seconds"] += m["seconds"]
             total["right"] += m["seconds_right"] * m["seconds"]
@@ -89,7 +94,9 @@ def test_presence_on_unseen_sessions(room, least_right):
     for (how, declared), t in totals.items():
         print(f"{room}: {how} empty room, door area {'declared' if declared else 'none'}: {100 * t['right'] / t['seconds']:.2f} % "
               f"of {t['seconds']} s right; {t['changes']} changes, {t['detected']} detected, {t['missed']} missed; "
-              f"delay median {np.median(t['delays']):.2f} s, max {max(t['delays']):.2f} s")
+              f"delay median {np.median(t['delays']):.2f} s, max {max(t['delays']):.2f} s; "
+              f"{100 * t['decided_right'] / max(t['seconds'] - t['unknown_s'], 1):.2f} % of the "
+              f"{t['seconds'] - t['unknown_s']} s it decided ({t['unknown_s']} s not known)")
     for spread in (1, 3):  # how much the widening by the pulse (2 taps) matters
         ignore_spread = door_taps(room, spread_taps=spread)
         right = seconds = 0

@@ -796,11 +796,13 @@ class FlipWatch:
 
 def detect(cir: np.ndarray, background: Background | None, settings: PresenceSettings | None = None, *,
            rate_hz: float = SUPERFRAME_RATE_HZ, usable_mask: np.ndarray | None = None,
-           ignore: np.ndarray | None = None, fp_index: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+           ignore: np.ndarray | None = None, fp_index: np.ndarray | None = None,
+           known_out: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Offline: run the streaming detector over (N, L, T) CIRs (and their (N, L) FP_INDEX, which a
     residual background needs) -> (present (N,) bool, score (N,)).
     A superframe the detector does not know about counts as present while it learns its empty room
-    (the safe answer), as empty before its first window with one."""
+    (the safe answer), as empty before its first window with one. `known_out` (N,) bool, when
+    given, is filled with where it knew (what the gateway reports as `present`, not null)."""
     det = PresenceDetector(background, settings, rate_hz=rate_hz, shape=cir.shape[1:], ignore=ignore)
     present = np.zeros(len(cir), bool)
     score = np.zeros(len(cir), np.float32)
@@ -808,6 +810,8 @@ def detect(cir: np.ndarray, background: Background | None, settings: PresenceSet
         st = det.update(cir[i], None if usable_mask is None else usable_mask[i],
                         None if fp_index is None else fp_index[i])
         present[i], score[i] = det.learning if st.present is None else st.present, st.score
+        if known_out is not None:
+            known_out[i] = st.present is not None
     return present, score
 
 
