@@ -92,6 +92,9 @@ class PresenceSettings:
     motion_lag_s: float = 2.0  # windows this far apart are compared for motion
     motion_score: float = 3.0  # median z2 of the window difference above which the room moves
     rebaseline_after_s: float = 5.0  # static this long while "occupied": learn that as empty
+    #: no empty room known: static this long is learnt as the empty room (its spread is measured
+    #: on this spell alone, so it may take longer than a rebaseline, which keeps the spread it had)
+    learn_after_s: float = 5.0
     nuisance_z2: float = 9.0  # a tap that moved this far (z2) at a re-learning changes by itself ...
     nuisance_spread_taps: int = 3  # ... and so do its neighbours (a swinging door sweeps its delay)
     nuisance_max_fraction: float = 0.25  # of a link's taps at most are left out of its score
@@ -122,10 +125,14 @@ class PresenceSettings:
                    # the room's own motions (a curtain, a fan, the tail's moving share) are faster
                    # than a body's but still slower than one superframe: an empty room's residuals
                    # vary 1.7-1.9x the receiver noise in the office, 2.6-2.9x at its lively end, a
-                   # walker's 3.4-6x (docs/presence.md "Lively rooms")
-                   # (docs/presence.md "Lively rooms"); the windows' motion crosses that now and then
-                   # in a lively empty room, so moving takes a second in a row to count
-                   empty_variation_max=3.2, empty_motion_max=3.6, moving_hold_s=1.0)
+                   # walker's 3.4-6x (docs/presence.md "Lively rooms"); the windows' motion crosses
+                   # that now and then in a lively empty room, so moving takes a second in a row to count
+                   empty_variation_max=3.2, empty_motion_max=3.6, moving_hold_s=1.0,
+                   # an empty room learnt from 5 s of stillness misses the room's slower motions and
+                   # reads them as someone: 8 of 12 simulated empty offices (seeds 3-14, 2 min each)
+                   # said "present" for 0.6-12 s in all; learnt from 10 s (as a capture takes by default),
+                   # 3 of 12, for 0.3-0.45 s once each (docs/presence.md "The empty room")
+                   learn_after_s=10.0)
 
 
 def normalised_magnitudes(cir: np.ndarray) -> np.ndarray:
@@ -320,14 +327,19 @@ class Background:
         FP_INDEX, a residual background (the aligned mean report and the residuals' statistics)."""
         if len(cir) <= window_frames:
             raise ValueError(f"an empty-room background needs more than {window_frames} superframes, got {len(cir)}")
-        reference = None
-        if fp_index is None:
-            features = normalised_magnitudes(cir)
-        else:
-            aligned = align_reports(cir, fp_index, first_path_tap)
-            reference = aligned.mean(axis=0)
-            features = residual_magnitudes(aligned, reference)
-        m = windowed_means(features, window_frames)
+        if fp_index is not None:
+            return cls.from_aligned(align_reports(cir, fp_index, first_path_tap), window_frames, first_path_tap)
+        m = windowed_means(normalised_magnitudes(cir), window_frames)
+        return cls(mean=m.mean(axis=0), var=np.maximum(m.var(axis=0), SD_FLOOR**2), first_path_tap=int(first_path_tap))
+
+    @classmethod
+    def from_aligned(cls, aligned: np.ndarray, window_frames: int, first_path_tap: int = FIRST_PATH_TAP) -> Background:
+        """A residual background from (N, L, T) aligned reports of an empty room (`align_reports`):
+        their mean is the reference, and the residuals' windowed means against it give the mean
+        and spread (against the final mean, not a running one: a slow change within the stretch
+        is part of the spread the detector will see)."""
+        reference = aligned.mean(axis=0, dtype=np.complex128)
+        m = windowed_means(residual_magnitudes(aligned, reference), window_frames)
         return cls(mean=m.mean(axis=0), var=np.maximum(m.var(axis=0), SD_FLOOR**2), reference=reference,
                    first_path_tap=int(first_path_tap))
 
@@ -440,7 +452,11 @@ class PresenceDetector:
         #: other consumers (`AlignedReports`)
         self.last_aligned: AlignedReports | None = None
         self._static_aligned: np.ndarray | float = 0.0  # their sum over the current static run
-        self._static_sq: np.ndarray | float = 0.0  # the windowed means' squares over the current static run
+        #: learning with FP_INDEX: the current static run's aligned reports (complex64, the first
+        #: `_spell_n`), from which the empty room is fitted once the run is long enough
+        #: (`Background.from_aligned`); one buffer (4 MB at 10 s), held only while learning
+        self._spell: np.ndarray | None = None
+        self._spell_n = 0
         #: learning with FP_INDEX: the running mean aligned report the residuals are taken against
         #: until an empty room is known (a blank background has no reference)
         self._learn_reference: np.ndarray | None = None
@@ -484,7 +500,8 @@ class PresenceDetector:
         self.background_age_s = 0.0
         self.moving_empty = 0.0
         self._static_s, self._static_sum, self._static_n = 0.0, 0.0, 0
-        self._static_aligned, self._aligned, self._static_sq = 0.0, None, 0.0
+        self._static_aligned, self._aligned = 0.0, None
+        self._spell, self._spell_n = None, 0
         self._learn_reference = None
         self._previous = None  # the noise is measured on the new background's features from now on
 
@@ -504,6 +521,7 @@ class PresenceDetector:
         self.moving_empty = 0.0
         self._static_s, self._static_sum, self._static_n = 0.0, 0.0, 0
         self._static_aligned, self._aligned = 0.0, None
+        self._spell_n = 0
         self._above_s = self._below_s = 0.0
         self.relearns += 1
         self.problem = reason
@@ -695,7 +713,8 @@ class PresenceDetector:
                                                   or self._learn_reference is not None)
         if self._moving(m, lagged) if moving is None else moving:
             self._static_s, self._static_sum, self._static_n = 0.0, 0.0, 0
-            self._static_aligned = self._static_sq = 0.0
+            self._static_aligned = 0.0
+            self._spell_n = 0
             return
         self._static_s += dt
         self._static_sum = self._static_sum + m
@@ -703,24 +722,24 @@ class PresenceDetector:
         if residual:
             self._static_aligned = self._static_aligned + self._aligned
             if self.learning:
-                self._static_sq = self._static_sq + np.square(m, dtype=np.float64)
-        if self._static_s < s.rebaseline_after_s:
+                self._keep_for_spell(self._aligned)
+        if self._static_s < (s.learn_after_s if self.learning else s.rebaseline_after_s):
             return
         static_mean = self._static_sum / self._static_n
         if not self.learning:  # what changed by itself will change again: leave it out
             self.background.learn_nuisance(static_mean - self.background.mean, s)
-        if residual and self.learning:  # learnt: a residual background, its spread the static run's
-            bg = self.background
-            bg.reference = self._static_aligned / self._static_n
-            bg.mean[:] = static_mean
-            run_var = np.maximum(self._static_sq / self._static_n - static_mean**2, 0.0)
-            bg.var[:] = np.maximum(np.maximum(run_var, bg.var), SD_FLOOR**2)
+        if residual and self.learning:  # learnt: the static run fitted as a capture of it would be
+            learnt = Background.from_aligned(self._spell[: self._spell_n], s.window_frames,
+                                             self.background.first_path_tap)
+            np.maximum(learnt.var, self.background.var, out=learnt.var)  # never below the receiver noise
+            self.background = self._with_ignored(learnt, self.background.nuisance)
             self._learn_reference = None
         elif residual:  # the changed room is the new reference; its residuals are the empty room's again
             self.background.reference[:] = self._static_aligned / self._static_n
         else:
             self.background.mean[:] = static_mean
-        self._static_sum, self._static_n, self._static_aligned, self._static_sq = 0.0, 0, 0.0, 0.0
+        self._static_sum, self._static_n, self._static_aligned = 0.0, 0, 0.0
+        self._spell, self._spell_n = None, 0
         self.learning = False
         # someone who walked in as the spell ended is not part of it: one clean entry, no OFF first
         self.score = float(self.background.score(m, s.link_quantile))
@@ -729,6 +748,15 @@ class PresenceDetector:
         self.rebaselines += 1
         self.background_age_s = 0.0
         self.moving_empty = 0.0
+
+    def _keep_for_spell(self, aligned: np.ndarray) -> None:
+        if self._spell is None:
+            s = self.settings
+            frames = int(np.ceil(s.learn_after_s * self.rate_hz)) + 2
+            self._spell = np.empty((frames, *self.shape), np.complex64)
+        if self._spell_n < len(self._spell):
+            self._spell[self._spell_n] = aligned
+            self._spell_n += 1
 
     @property
     def confident_empty(self) -> bool:

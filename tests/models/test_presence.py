@@ -260,6 +260,18 @@ def test_three_answers_and_an_empty_start_is_never_occupied(room2):
     assert states[-1] is True and states.index(True) <= 5 * 40
 
 
+def test_an_empty_office_learnt_from_scratch_stays_empty():
+    """What a fresh gateway sees in an empty office (`pcc emulate --person none --seed 3`, the Home
+    Assistant test's room): learnt from its first static spell, then never a person. An empty room
+    learnt from 5 s of stillness read the room's slower motions as someone, twice in this minute."""
+    empty = simulate_recording("office", None, minutes=1.0, seed=3, pdr=False)
+    det = PresenceDetector(None, None, shape=(14, 90))
+    states = [det.update(c, None, f).present for c, f in zip(empty.cir, _fp(empty), strict=True)]
+    assert True not in states and states[-1] is False and det.rebaselines == 1 and det.relearns == 0
+    learnt_s = states.index(False) / 40.0
+    assert learnt_s <= RESIDUAL.learn_after_s + RESIDUAL.motion_lag_s + 2.0
+
+
 def test_short_absences_the_chart_walks_through_are_noticed():
     """Presence dropping a walker for a second, three times in 30 s, while the chart goes on where it
     was: suspect. Real exits (longer, or the chart elsewhere on return) are not."""
