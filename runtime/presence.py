@@ -454,7 +454,8 @@ class PresenceDetector:
         self._static_aligned: np.ndarray | float = 0.0  # their sum over the current static run
         #: learning with FP_INDEX: the current static run's aligned reports (complex64, the first
         #: `_spell_n`), from which the empty room is fitted once the run is long enough
-        #: (`Background.from_aligned`); one buffer (4 MB at 10 s), held only while learning
+        #: (`Background.from_aligned`); one buffer (4 MB at 10 s), held only during a static run
+        #: while learning: let go when the room moves (a walker who never leaves costs no memory)
         self._spell: np.ndarray | None = None
         self._spell_n = 0
         #: learning with FP_INDEX: the running mean aligned report the residuals are taken against
@@ -521,7 +522,7 @@ class PresenceDetector:
         self.moving_empty = 0.0
         self._static_s, self._static_sum, self._static_n = 0.0, 0.0, 0
         self._static_aligned, self._aligned = 0.0, None
-        self._spell_n = 0
+        self._spell, self._spell_n = None, 0
         self._above_s = self._below_s = 0.0
         self.relearns += 1
         self.problem = reason
@@ -714,7 +715,7 @@ class PresenceDetector:
         if self._moving(m, lagged) if moving is None else moving:
             self._static_s, self._static_sum, self._static_n = 0.0, 0.0, 0
             self._static_aligned = 0.0
-            self._spell_n = 0
+            self._spell, self._spell_n = None, 0
             return
         self._static_s += dt
         self._static_sum = self._static_sum + m
