@@ -42,7 +42,8 @@ docs/presence.md: a person who stays perfectly still for that long is taken for 
 Three answers, not two: `present` is None while the detector does not know (its first window,
 or no empty room known yet and the room not moving). Without an empty room a room that moves
 (windows `motion_lag_s` apart differ by more than the receiver noise allows) is occupied, and a
-room static for `rebaseline_after_s` is learnt as the empty room.
+room static for `learn_after_s` (10 s on residuals) is learnt as the empty room: the spell fitted
+as a capture of it would be (`Background.from_aligned`).
 
 Every empty room is held to the receiver noise, the one thing measurable whoever is in the room
 (half the mean square change between consecutive superframes): an empty, still room's windowed
@@ -131,7 +132,7 @@ class PresenceSettings:
                    # an empty room learnt from 5 s of stillness misses the room's slower motions and
                    # reads them as someone: 8 of 12 simulated empty offices (seeds 3-14, 2 min each)
                    # said "present" for 0.6-12 s in all; learnt from 10 s (as a capture takes by default),
-                   # 3 of 12, for 0.3-0.45 s once each (docs/presence.md "The empty room")
+                   # 3 of 12, for 0.3-0.45 s once each (docs/presence.md "Learning from 10 s")
                    learn_after_s=10.0)
 
 
@@ -707,8 +708,8 @@ class PresenceDetector:
             self._static_step(m, dt, lagged)
 
     def _static_step(self, m: np.ndarray, dt: float, lagged: np.ndarray | None, moving: bool | None = None) -> None:
-        """Occupied (or not known) but static for `rebaseline_after_s`: a changed room, not a
-        person; learn it as the empty room."""
+        """Occupied but static for `rebaseline_after_s` (or not known, and static for
+        `learn_after_s`): a changed room, not a person; learn it as the empty room."""
         s = self.settings
         residual = self._aligned is not None and (self.background.reference is not None
                                                   or self._learn_reference is not None)
