@@ -132,7 +132,9 @@ class PresenceSettings:
                    # an empty room learnt from 5 s of stillness misses the room's slower motions and
                    # reads them as someone: 8 of 12 simulated empty offices (seeds 3-14, 2 min each)
                    # said "present" for 0.6-12 s in all; learnt from 10 s (as a capture takes by default),
-                   # 3 of 12, for 0.3-0.45 s once each (docs/presence.md "Learning from 10 s")
+                   # 3 of 12, for 0.3-0.45 s once each, and 1 of 12 once the new empty room's
+                   # reference follows the room as a plain mean at first (docs/presence.md
+                   # "Learning from 10 s")
                    learn_after_s=10.0)
 
 
@@ -436,6 +438,12 @@ class PresenceDetector:
         self._lag_frames = max(1, round(s.motion_lag_s * rate_hz))
         self._history = np.zeros((self._lag_frames, n_links, n_taps), np.float32)  # past windowed means
         self._alpha = 1.0 / max(1.0, s.adapt_tau_s * rate_hz)
+        #: superframes behind the background's reference and mean while it follows the empty room:
+        #: one learnt from a short spell is followed as a plain mean of the empty superframes
+        #: until it has `adapt_tau_s` of them (inf: a given or captured one, followed at the time
+        #: constant). Its spread is not: learnt only from what scored below the exit, a spread
+        #: followed that fast shrinks onto itself
+        self._adapt_n = float("inf")
         self._check_every = max(1, round(rate_hz))  # the background's spread is judged once a second
         self._moving_alpha = 1.0 / max(1.0, s.moving_window_s * rate_hz)
         self._moving_s = 0.0  # how long the room has been moving beyond the noise (while learning)
@@ -500,6 +508,7 @@ class PresenceDetector:
         self.background = self._with_ignored(background.copy(), self.background.nuisance)
         self.learning = False
         self.background_age_s = 0.0
+        self._adapt_n = float("inf")
         self.moving_empty = 0.0
         self._static_s, self._static_sum, self._static_n = 0.0, 0.0, 0
         self._static_aligned, self._aligned = 0.0, None
@@ -697,12 +706,14 @@ class PresenceDetector:
         if self.present is False:
             if score < s.exit_score:  # surely empty: a person not yet seen is not learnt
                 bg = self.background
-                bg.mean += self._alpha * (m - bg.mean)
+                self._adapt_n += 1
+                alpha = max(self._alpha, 1.0 / self._adapt_n)
+                bg.mean += alpha * (m - bg.mean)
                 bg.var += self._alpha * ((m - bg.mean) ** 2 - bg.var)
                 np.maximum(bg.var, SD_FLOOR**2, out=bg.var)
                 if bg.reference is not None and self._aligned is not None:
                     # the empty room's own slow change (temperature, a chair moved) is followed
-                    bg.reference += self._alpha * (self._aligned - bg.reference)
+                    bg.reference += alpha * (self._aligned - bg.reference)
             self._static_s = 0.0
         elif self.present:
             self._static_step(m, dt, lagged)
@@ -736,6 +747,7 @@ class PresenceDetector:
             np.maximum(learnt.var, self.background.var, out=learnt.var)  # never below the receiver noise
             self.background = self._with_ignored(learnt, self.background.nuisance)
             self._learn_reference = None
+            self._adapt_n = float(self._spell_n)
         elif residual:  # the changed room is the new reference; its residuals are the empty room's again
             self.background.reference[:] = self._static_aligned / self._static_n
         else:

@@ -84,3 +84,25 @@ def test_a_recording_without_fp_index_is_refused_for_the_shipped_model(walk_with
         del f["fp_index"]
     r = pcc("replay", str(bare), "--speed", "max", "--quiet")
     assert r.returncode == 2 and "FP_INDEX" in r.stderr and "Traceback" not in r.stderr, r.stderr
+
+
+@pytest.mark.parametrize("seed", [4, 11])
+def test_a_fresh_empty_office_stays_empty_once_learnt(seed, tmp_path):
+    """A gateway started in an empty office with no empty room kept (as the Home Assistant test
+    starts one), through `pcc replay`'s pipeline: not known, then learnt, then never a person over
+    2 minutes. In these two rooms the empty room learnt from 10 s of stillness read the room's slow
+    motions as someone once each (0.35-0.45 s, 1.5 s after learning) until its reference followed
+    the room as a plain mean of its first minute (docs/presence.md "Learning from 10 s")."""
+    import asyncio
+
+    from pcc.dataset import write_recording
+    from pcc.gateway.replay_cli import replay_recording
+    from pcc.simulator import simulate_recording
+
+    path = tmp_path / "empty.h5"
+    write_recording(path, simulate_recording("office", None, minutes=2.0, seed=seed, pdr=False))
+    present: dict[int, bool | None] = {}
+    asyncio.run(replay_recording(path, None, None, presence_out=present))
+    said = [present[seq] for seq in sorted(present)]
+    assert True not in said and said[-1] is False, [seq for seq in sorted(present) if present[seq]][:5]
+    assert said.index(False) <= 14 * 40  # learnt after 10 s of stillness (and the noise measured first)
