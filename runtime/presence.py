@@ -460,7 +460,7 @@ class PresenceDetector:
         #: what the last `update` aligned (None: it took the magnitude path), for the superframe's
         #: other consumers (`AlignedReports`)
         self.last_aligned: AlignedReports | None = None
-        self._static_aligned: np.ndarray | float = 0.0  # their sum over the current static run
+        self._static_aligned: np.ndarray | float = 0.0  # their sum over the current static run (a rebaseline's)
         #: learning with FP_INDEX: the current static run's aligned reports (complex64, the first
         #: `_spell_n`), from which the empty room is fitted once the run is long enough
         #: (`Background.from_aligned`); one buffer (4 MB at 10 s), held only during a static run
@@ -732,10 +732,10 @@ class PresenceDetector:
         self._static_s += dt
         self._static_sum = self._static_sum + m
         self._static_n += 1
-        if residual:
+        if residual and self.learning:  # the spell's reports themselves, for `Background.from_aligned`
+            self._keep_for_spell(self._aligned)
+        elif residual:  # their sum: a rebaseline's new reference
             self._static_aligned = self._static_aligned + self._aligned
-            if self.learning:
-                self._keep_for_spell(self._aligned)
         if self._static_s < (s.learn_after_s if self.learning else s.rebaseline_after_s):
             return
         static_mean = self._static_sum / self._static_n
