@@ -114,9 +114,6 @@ class PresenceSettings:
     #: swinging by itself would be read as someone, but a walker whose reflections fall on a
     #: door's delays is not dropped for it (a slight walker at the lively end was, for 1-3 s)
     exit_on_all_taps: bool = False
-    #: ... for at most this long: a door that keeps swinging after the last person left would
-    #: otherwise hold the room occupied for as long as it moves
-    exit_on_all_taps_max_s: float = 2.0
 
     def to_dict(self) -> dict:
         return dict(vars(self))
@@ -471,7 +468,6 @@ class PresenceDetector:
         self.score = 0.0
         self._above_s = 0.0
         self._below_s = 0.0
-        self._held_s = 0.0  # how long the ignored taps alone have held an occupied room (`exit_on_all_taps`)
         self._static_s = 0.0
         self._static_sum: np.ndarray | float = 0.0  # windowed means of the current static run
         self._static_n = 0
@@ -718,13 +714,9 @@ class PresenceDetector:
         s = self.settings
         self._above_s = self._above_s + dt if score > s.enter_score else 0.0
         below = score < s.exit_score
-        if below and self.present and s.exit_on_all_taps and self._held_s < s.exit_on_all_taps_max_s:
+        if below and self.present and s.exit_on_all_taps:
             everything = self.background.score_all_taps(m, s.link_quantile)
-            if everything is not None and everything >= s.exit_score:
-                below = False
-                self._held_s += dt
-        elif not below:
-            self._held_s = 0.0
+            below = everything is None or everything < s.exit_score
         self._below_s = self._below_s + dt if below else 0.0
         if self.present is None:  # the first full window of a known room: decided at once
             self.present = score > s.enter_score

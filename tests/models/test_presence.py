@@ -340,9 +340,8 @@ def test_a_residual_background_needs_fp_index_and_keeps_its_reference(tmp_path, 
 
 def test_a_walker_seen_only_on_ignored_taps_is_kept_but_never_entered_on_them():
     """The taps left out of the score (a declared door, what changed by itself) stay out of the
-    entry, but an occupied room is left only once they are quiet too, or after 2 s: a slight
-    walker whose reflections fall on the door's delays was dropped for 1-3 s at a time at the
-    lively end."""
+    entry, but an occupied room is left only once they are quiet too: a slight walker whose
+    reflections fall on the door's delays was dropped for 1-3 s at a time at the lively end."""
     rng = np.random.default_rng(7)
     n_links, n_taps, window = 14, 90, SETTINGS.window_frames
     ignore = np.zeros((n_links, n_taps), bool)
@@ -362,11 +361,8 @@ def test_a_walker_seen_only_on_ignored_taps_is_kept_but_never_entered_on_them():
     nobody = np.zeros((n_links, n_taps))
     everywhere = np.full((n_links, n_taps), 3.0)  # z2 about 10 on every tap
     door_delays = np.where(ignore, 3.0, 0.0)  # the same, on the ignored taps alone
-    walk = [(4.0, nobody), (2.0, everywhere), (1.5, door_delays), (2.0, nobody)]
+    walk = [(4.0, nobody), (2.0, everywhere), (2.0, door_delays), (2.0, nobody)]
     assert run(True, walk) == [False, True, True, False]
     assert run(False, walk) == [False, True, False, False]  # the premise: left out, the walker is lost
-    # a door that keeps swinging after the last one left holds the room for `exit_on_all_taps_max_s` at most
-    assert RESIDUAL.exit_on_all_taps_max_s == 2.0
-    assert run(True, [(4.0, nobody), (2.0, everywhere), (3.0, door_delays)]) == [False, True, False]
     # from an empty room, what the ignored taps alone show is never an entry
     assert run(True, [(4.0, nobody), (3.0, door_delays)]) == [False, False]
