@@ -109,11 +109,6 @@ class PresenceSettings:
     moving_window_s: float = 10.0  # ... the last this many seconds: the background misses someone
     moving_hold_s: float = 0.5  # without an empty room: moving beyond the noise this long is someone there
     link_quantile: float = 0.5  # score and motion test: this quantile over links of their mean z2 (0.5: the median)
-    #: an occupied room counts as empty only once the taps left out of the score (a declared door,
-    #: what changed by itself) are below the exit too: they stay out of the entry, where a door
-    #: swinging by itself would be read as someone, but a walker whose reflections fall on a
-    #: door's delays is not dropped for it (a slight walker at the lively end was, for 1-3 s)
-    exit_on_all_taps: bool = False
 
     def to_dict(self) -> dict:
         return dict(vars(self))
@@ -140,12 +135,7 @@ class PresenceSettings:
                    # 3 of 12, for 0.3-0.45 s once each, and 1 of 12 once the new empty room's
                    # reference follows the room as a plain mean at first (docs/presence.md
                    # "Learning from 10 s")
-                   learn_after_s=10.0,
-                   # a slight walker whose reflections fall on the declared door's delays was dropped
-                   # for 1-3 s at a time at the lively end: bench/test_presence.py lively 97.83 ->
-                   # 98.24 % (61 -> 44 changes detected for 34), office 99.08 -> 99.00 %, the same
-                   # exit delays (docs/presence.md "The door's taps at the exit")
-                   exit_on_all_taps=True)
+                   learn_after_s=10.0)
 
 
 def normalised_magnitudes(cir: np.ndarray) -> np.ndarray:
@@ -360,13 +350,6 @@ class Background:
         """Median (or another quantile) over links of the mean z2 over taps (the nuisance taps
         left out), for (..., L, T) windowed means."""
         return quantile_of_links(self.link_z2(m - self.mean), link_quantile)
-
-    def score_all_taps(self, m: np.ndarray, link_quantile: float = 0.5) -> float | None:
-        """`score` with the nuisance taps counted too (None: there are none, it is `score`)."""
-        if self._tap_weight is None:
-            return None
-        d = m - self.mean
-        return float(quantile_of_links(np.einsum("...t,...t->...", d, d / self.var) / d.shape[-1], link_quantile))
 
     def link_mean(self, x: np.ndarray) -> np.ndarray:
         """(..., L, T) -> (..., L): each link's mean over its taps that count."""
@@ -713,11 +696,7 @@ class PresenceDetector:
     def _step(self, score: float, m: np.ndarray, dt: float, lagged: np.ndarray | None) -> None:
         s = self.settings
         self._above_s = self._above_s + dt if score > s.enter_score else 0.0
-        below = score < s.exit_score
-        if below and self.present and s.exit_on_all_taps:
-            everything = self.background.score_all_taps(m, s.link_quantile)
-            below = everything is None or everything < s.exit_score
-        self._below_s = self._below_s + dt if below else 0.0
+        self._below_s = self._below_s + dt if score < s.exit_score else 0.0
         if self.present is None:  # the first full window of a known room: decided at once
             self.present = score > s.enter_score
         elif self.present is not True and self._above_s >= s.enter_hold_s:

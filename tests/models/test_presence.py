@@ -336,33 +336,3 @@ def test_a_residual_background_needs_fp_index_and_keeps_its_reference(tmp_path, 
     assert loaded.first_path_tap == background.first_path_tap
     # without FP_INDEX the background is one of magnitudes, as before
     assert Background.fit(empty.cir[:400], SETTINGS.window_frames).reference is None
-
-
-def test_a_walker_seen_only_on_ignored_taps_is_kept_but_never_entered_on_them():
-    """The taps left out of the score (a declared door, what changed by itself) stay out of the
-    entry, but an occupied room is left only once they are quiet too: a slight walker whose
-    reflections fall on the door's delays was dropped for 1-3 s at a time at the lively end."""
-    rng = np.random.default_rng(7)
-    n_links, n_taps, window = 14, 90, SETTINGS.window_frames
-    ignore = np.zeros((n_links, n_taps), bool)
-    ignore[:, 30:41] = True  # 11 taps of each link, as the office's door
-    background = Background(np.zeros((n_links, n_taps), np.float32), np.ones((n_links, n_taps), np.float32))
-
-    def run(exit_on_all_taps: bool, phases: list[tuple[float, np.ndarray]]) -> list[bool | None]:
-        settings = dataclasses.replace(RESIDUAL, exit_on_all_taps=exit_on_all_taps)
-        det = PresenceDetector(background, settings, ignore=ignore)
-        said = []
-        for seconds, offset in phases:
-            for _ in range(int(seconds * 40)):  # the noise of one superframe: a window's spread (1) x window
-                st = det.update_magnitudes(offset + rng.normal(0.0, np.sqrt(window), (n_links, n_taps)))
-            said.append(st.present)
-        return said
-
-    nobody = np.zeros((n_links, n_taps))
-    everywhere = np.full((n_links, n_taps), 3.0)  # z2 about 10 on every tap
-    door_delays = np.where(ignore, 3.0, 0.0)  # the same, on the ignored taps alone
-    walk = [(4.0, nobody), (2.0, everywhere), (2.0, door_delays), (2.0, nobody)]
-    assert run(True, walk) == [False, True, True, False]
-    assert run(False, walk) == [False, True, False, False]  # the premise: left out, the walker is lost
-    # from an empty room, what the ignored taps alone show is never an entry
-    assert run(True, [(4.0, nobody), (3.0, door_delays)]) == [False, False]
