@@ -10,13 +10,6 @@ frames of a pair, never at serving time. Every kind is a change the chart should
   tap repeated: the leading-edge detector's FP_INDEX jitter, which moves the whole window.
 * ``noise``: Gaussian noise of NOISE_SIGMA times each window's peak, then clipped at zero: the
   receiver's noise at a lower gain than the training day's.
-* ``room``: what the empty room does by itself (a curtain, a fan, a neighbour, gain steps: the
-  lively end of issue 33) added to every window: the preprocessed input of a random frame of the
-  training room's empty-room recording (`complex_residual`: |empty aligned - background|, the
-  room's own deviation from its mean), combined with the person's residual at a random relative
-  phase per tap, |r + d e^{i phi}| = sqrt(r^2 + d^2 + 2 r d cos phi). The training walk already
-  carries its own day's liveliness; this doubles it, so that a livelier day moves the chart less.
-  Needs the empty-room recording (`pcc train --empty-room`).
 
 Pure numpy on the preprocessed input (each kind commutes with the preprocessing up to the global
 scale), seeded from the training seed, so a run is reproducible.
@@ -28,7 +21,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-AUGMENT_KINDS = ("gain", "shift", "noise", "room")
+AUGMENT_KINDS = ("gain", "shift", "noise")
 GAIN_DB_SIGMA = 1.0
 SHIFT_PROBS = (0.2, 0.6, 0.2)  # -1, 0, +1 tap
 NOISE_SIGMA = 0.01
@@ -48,16 +41,10 @@ def parse_augment(text: str | Sequence[str] | None) -> list[str]:
 class Augmenter:
     """`augmenter(x)` -> an augmented float32 copy of the batch x (N, L, taps), values in [0, clip_max]."""
 
-    def __init__(self, kinds: Sequence[str], *, seed: int = 0, clip_max: float = 1.0,
-                 room: np.ndarray | None = None) -> None:
-        """`room`: ``room`` only, (M, L, taps) preprocessed frames of the training room's empty-room
-        recording, in the network input's link order."""
+    def __init__(self, kinds: Sequence[str], *, seed: int = 0, clip_max: float = 1.0) -> None:
         self.kinds = parse_augment(kinds)
         self.rng = np.random.default_rng([int(seed), 0xA06])
         self.clip_max = float(clip_max)
-        self.room = None if room is None else np.asarray(room, dtype=np.float32)
-        if "room" in self.kinds and (self.room is None or self.room.ndim != 3 or not len(self.room)):
-            raise ValueError("the room augmentation needs the empty-room recording's frames (pcc train --empty-room)")
 
     def __bool__(self) -> bool:
         return bool(self.kinds)
@@ -67,12 +54,6 @@ class Augmenter:
         if not self.kinds:
             return x
         n, n_links, taps = x.shape
-        if "room" in self.kinds:
-            if self.room.shape[1:] != x.shape[1:]:
-                raise ValueError(f"the empty room's frames have shape {self.room.shape[1:]}, the batch {x.shape[1:]}")
-            d = self.room[self.rng.integers(len(self.room), size=n)]
-            cos_phi = np.cos(self.rng.uniform(0.0, 2.0 * np.pi, size=x.shape)).astype(np.float32)
-            x = np.sqrt(np.maximum(x * x + d * d + 2.0 * x * d * cos_phi, 0.0))
         if "shift" in self.kinds:
             shift = self.rng.choice((-1, 0, 1), size=(n, n_links, 1), p=SHIFT_PROBS)
             source = np.clip(np.arange(taps)[None, None, :] - shift, 0, taps - 1)

@@ -206,13 +206,7 @@ def train(cfg: TrainConfig) -> TrainResult:
                         "with nobody in it (pcc record, or pcc simulate --person none)")
     data = prepare(cfg.data, links, kind=cfg.normalise, background=background,
                    with_position=cfg.method == "fp")  # pcc: label-free, see below
-    room = None
-    if "room" in cfg.augment:
-        if cfg.empty_room is None:
-            raise UserError("--augment room needs --empty-room FILE.h5: the training room's own liveliness is what it adds")
-        # the empty room through the training's own preprocessing: what the room does with nobody in it
-        room = prepare(cfg.empty_room, links, preprocessor=data.preprocessor, with_position=False).x
-    augment = Augmenter(cfg.augment, seed=cfg.seed, room=room) if cfg.augment else None
+    augment = Augmenter(cfg.augment, seed=cfg.seed) if cfg.augment else None
     _check_inputs(cfg, data)
     n_total = len(data)
     n_val = int(cfg.val_fraction * n_total)

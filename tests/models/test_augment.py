@@ -43,21 +43,3 @@ def test_augmentation_is_seeded_and_leaves_its_input_alone():
     np.testing.assert_array_equal(a(x), b(x))
     np.testing.assert_array_equal(x, before)
     assert not Augmenter([], seed=0) and np.array_equal(Augmenter([], seed=0)(x), x.astype(np.float32))
-
-
-def test_room_adds_a_frame_of_the_empty_room_at_a_random_phase():
-    room = _x(n=8, seed=5).astype(np.float32)
-    # nobody in the room: the input is one of the empty room's own frames
-    out = Augmenter(["room"], seed=2, room=room)(np.zeros((16, 3, 90), np.float32))
-    assert all(any(np.allclose(frame, r, atol=1e-6) for r in room) for frame in out)
-    # a still room (no deviation from its mean) leaves the person's residual as it was
-    x = _x()
-    np.testing.assert_allclose(Augmenter(["room"], seed=2, room=np.zeros_like(room))(x), x.astype(np.float32), atol=1e-6)
-    # otherwise within the triangle inequality, and different from the input
-    moved = Augmenter(["room"], seed=2, room=room)(x)
-    xf = x.astype(np.float32)
-    assert np.all(moved <= np.minimum(xf + room.max(), 1.0) + 1e-6) and np.abs(moved - xf).mean() > 0.05
-    with pytest.raises(ValueError, match="needs the empty-room"):
-        Augmenter(["room"], seed=0)
-    with pytest.raises(ValueError, match="shape"):
-        Augmenter(["room"], seed=0, room=room[:, :2])(x)
