@@ -8,7 +8,8 @@ sees the positions the gateway serves: presence first, then the chart, then, wit
 (PCC_SMOOTHING), the constant-velocity Kalman filter of `pcc.runtime.kalman`. This bench replays
 each drawn day (1-4) of each test person (P1, P2) through `pcc replay`'s pipeline (the gateway's
 own code, the door's swept area declared as docs/presence.md asks of an installer), the day's
-empty room first (60 s, captured as POST /occupancy/background does), then the walker, once without and once with the filter, and scores what reached the bus against the
+empty room first (60 s, captured as POST /occupancy/background does), then the walker, three times (each superframe's own position, the gateway's default mean of the
+last three superframes, the Kalman filter), and scores what reached the bus against the
 simulator's truth: MAE and CE90 over the frames a walker was in, and the filter's cost, the lag
 of the served track (the delay, in frames of 25 ms, that best lines the served positions up with
 the truth). Two rooms: the office (liveliness 0.3, the shipped model) and the lively office
@@ -72,11 +73,16 @@ def lag_frames(served: np.ndarray, truth: np.ndarray) -> int:
     return best
 
 
-def served_scores(path: Path, model: Path, *, smoothing: bool, scenario: str) -> dict:
+# how the served position is made from the chart: each superframe's own, the gateway's default (the
+# mean of the last POSITION_AVERAGE_FRAMES superframes), the Kalman filter (`--smoothing`)
+MODES = {"raw": {"average_frames": 1}, "mean": {}, "filtered": {"smoothing": True}}
+
+
+def served_scores(path: Path, model: Path, *, mode: str, scenario: str) -> dict:
     events: list = []
     door = [load_scenario(scenario).door.swept_area()]  # declared, as docs/presence.md asks of an installer
-    summary = asyncio.run(replay_recording(path, model, None, empty_room_s=CAPTURE_S, smoothing=smoothing,
-                                           events=events, ignore_areas_m=door))
+    summary = asyncio.run(replay_recording(path, model, None, empty_room_s=CAPTURE_S, events=events,
+                                           ignore_areas_m=door, **MODES[mode]))
     rec = read_recording(path)
     served = np.full((len(rec), 2), np.nan)
     for e in events:
@@ -109,28 +115,28 @@ def main(argv: list[str] | None = None) -> dict:
         work = args.work / scenario
         work.mkdir(parents=True, exist_ok=True)
         for person, seed in PEOPLE:
-            rows = {False: [], True: []}
+            rows: dict[str, list[dict]] = {mode: [] for mode in MODES}
             for day in days:
                 walk, empty = simulate_day(rec_dir, person, seed, day, minutes=args.minutes, base=scenario)
                 both = empty_then_walk(empty, walk, work / f"{person}-s{day}-empty-first.h5")
-                for smoothing in (False, True):
-                    rows[smoothing].append(served_scores(both, model, smoothing=smoothing, scenario=scenario))
+                for mode, served in rows.items():
+                    served.append(served_scores(both, model, mode=mode, scenario=scenario))
             out[f"{scenario} {person}"] = {
-                ("filtered" if smoothing else "raw"): {
+                mode: {
                     "mae_m": round(float(np.mean([r["mae_m"] for r in rs])), 3),
                     "ce90_m": round(float(np.mean([r["ce90_m"] for r in rs])), 3),
                     "lag_ms": round(float(np.mean([r["lag_frames"] for r in rs])) * 25.0, 1),
                     "served_share": round(float(np.sum([r["n"] for r in rs]) / np.sum([r["walker_frames"] for r in rs])), 3),
                     "days": rs}
-                for smoothing, rs in rows.items()}
+                for mode, rs in rows.items()}
             print(json.dumps({f"{scenario} {person}": {k: {kk: vv for kk, vv in v.items() if kk != "days"}
                                                      for k, v in out[f"{scenario} {person}"].items()}}), flush=True)
-    print("| room, person | served raw: MAE / CE90 (m), lag | with `--smoothing`: MAE / CE90 (m), lag |")
-    print("| --- | --- | --- |")
+    print("| room, person | each superframe's own (`--average-frames 1`): MAE / CE90 (m), lag | the default, the mean "
+          "of the last frames: MAE / CE90, lag | with `--smoothing`: MAE / CE90, lag |")
+    print("| --- | --- | --- | --- |")
     for key, r in out.items():
-        raw, fil = r["raw"], r["filtered"]
-        print(f"| {key} | {raw['mae_m']:.3f} / {raw['ce90_m']:.3f}, {raw['lag_ms']:.0f} ms | "
-              f"{fil['mae_m']:.3f} / {fil['ce90_m']:.3f}, {fil['lag_ms']:.0f} ms |")
+        print(f"| {key} | " + " | ".join(f"{r[mode]['mae_m']:.3f} / {r[mode]['ce90_m']:.3f}, {r[mode]['lag_ms']:.0f} ms"
+                                         for mode in MODES) + " |")
     print(json.dumps(out))
     return out
 

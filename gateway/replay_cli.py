@@ -44,13 +44,14 @@ async def replay_recording(path: Path, model_dir: Path | None, speed: float | No
                            empty_room_s: float | None = None, data_dir: Path | None = None,
                            presence_out: dict[int, bool | None] | None = None, people_counting: bool = True,
                            zones: Sequence[dict] = (), events: list | None = None,
-                           ignore_areas_m: list | None = None) -> dict:
+                           ignore_areas_m: list | None = None, average_frames: int | None = None) -> dict:
     """The replay (module docstring). `data_dir`: the gateway's state directory (the empty rooms it
     keeps), used and kept; by default a temporary one. `presence_out`: filled with each
     superframe's `present` by seq. `zones`: zones ({"name", "polygon", "margin_m", "dwell_s"})
     stored before the first frame; `events`: a list that receives every position, occupancy and
     zone event of the bus, in order (tests and benches read the messages themselves);
-    `ignore_areas_m`: the `presence_ignore_areas_m` setting (where something moves by itself)."""
+    `ignore_areas_m`: the `presence_ignore_areas_m` setting (where something moves by itself);
+    `average_frames`: the `position_average_frames` setting (None: the gateway's default)."""
     from pcc.dataset import read_meta, read_recording
     from pcc.gateway.acquisition.recorder import recording_diag
     from pcc.gateway.acquisition.recording_source import RecordingSource
@@ -79,7 +80,8 @@ async def replay_recording(path: Path, model_dir: Path | None, speed: float | No
     with tempfile.TemporaryDirectory(prefix="pcc-replay-") as tmp:
         settings = ServeSettings(data_dir=Path(data_dir or tmp), model_dir=Path(model_dir), position_log=False,
                                  smoothing=smoothing, ws_queue_size=100_000, health_interval_s=1.0,
-                                 people_counting=people_counting, presence_ignore_areas_m=ignore_areas_m)
+                                 people_counting=people_counting, presence_ignore_areas_m=ignore_areas_m,
+                                 **({} if average_frames is None else {"position_average_frames": average_frames}))
         store = await asyncio.to_thread(Store, f"sqlite:///{tmp}/replay.db")
         for zone in zones:
             await asyncio.to_thread(store.add_zone, **zone)
@@ -270,19 +272,21 @@ def _seq_index(path: Path, seqs: np.ndarray) -> np.ndarray:
               help="model directory (default: the shipped model)")
 @click.option("--speed", default="max", show_default=True, help="1 = the recording's own rate, 2 = twice, max = as fast as inference goes")
 @click.option("--smoothing/--no-smoothing", default=False, help="constant-velocity Kalman filter on positions")
+@click.option("--average-frames", type=click.IntRange(1, 40), default=None,
+              help="the position served is the mean of this many superframes' (default: the gateway's, 3)")
 @click.option("--quiet", is_flag=True, help="no progress on stderr")
 @click.option("--empty-room-s", type=click.FloatRange(min=1.0), default=None,
               help="the recording starts with this many seconds of empty room: measure the background on them "
                    "(as POST /occupancy/background); default: the detector learns the first static spell")
 @click.option("--data-dir", type=click.Path(file_okay=False, path_type=Path), default=None,
               help="the gateway's state directory (its kept empty rooms), used and kept; default: a temporary one")
-def replay(file: Path, model_dir: Path | None, speed: str, smoothing: bool, quiet: bool, empty_room_s: float | None,
-           data_dir: Path | None) -> None:
+def replay(file: Path, model_dir: Path | None, speed: str, smoothing: bool, average_frames: int | None, quiet: bool,
+           empty_room_s: float | None, data_dir: Path | None) -> None:
     """Drive a recording through the gateway pipeline; the last line is JSON with frames, fps,
     latency_ms_p50, latency_ms_p99 (and mae_m, ce90_m when the file has reference positions and
     the model a transform)."""
     if not file.exists():
         raise UserError(f"recording {file} does not exist")
     summary = asyncio.run(replay_recording(file, model_dir, _speed(speed), quiet=quiet, smoothing=smoothing,
-                                           empty_room_s=empty_room_s, data_dir=data_dir))
+                                           empty_room_s=empty_room_s, data_dir=data_dir, average_frames=average_frames))
     click.echo(json.dumps(summary))

@@ -101,6 +101,7 @@ class Gateway:
             measurement_sigma_m=settings.kalman_measurement_sigma_m,
             max_speed_mps=settings.max_speed_mps,
             history_capacity=max(100, int(settings.chart_history_s * rate_hz)),
+            average_frames=settings.position_average_frames,
         )
         chart_background = ChartBackground(
             n_links=len(mesh.links), n_taps=mesh.window_taps, rate_hz=rate_hz, first_path_tap=mesh.aligned_tap,

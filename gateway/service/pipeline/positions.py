@@ -2,7 +2,14 @@
 
 Pure numpy, no I/O: the inference thread calls `PositionEstimator.update` once per superframe.
 
-Smoothing is a constant-velocity Kalman filter in metres (state x, y, vx, vy). Its two knobs
+By default the position served is the mean of the raw positions of the last `average_frames`
+consecutive superframes (3: 75 ms, a lag of 25 ms, a walker's 3 cm). The chart's error is mostly
+independent from one frame to the next (a lively room's fan and curtain, the receiver noise), so
+three frames cut the MAE on unseen days by a fifth (docs/results.md, "Served positions: the
+mean of the last frames"); a missing superframe, an absence or a new transform starts the mean
+afresh. `u`, `v` and the chart history stay the network's own output of that superframe.
+
+Smoothing (`smoothing`, off by default; it replaces the mean) is a constant-velocity Kalman filter in metres (state x, y, vx, vy). Its two knobs
 have physical meaning: `accel_sigma_mps2`, how hard a walker accelerates (about 1 m/s^2 for
 walking with turns), and `measurement_sigma_m`, the chart's error after calibration (about the
 MAE, 0.2-0.3 m). It runs only once a transform is known: in chart units those numbers mean
@@ -107,8 +114,12 @@ class PositionEstimator:
 
     def __init__(self, *, smoothing: bool = False, accel_sigma_mps2: float = 1.0,
                  measurement_sigma_m: float = 0.25, max_speed_mps: float = 2.5, speed_baseline_s: float = 0.5,
-                 history_capacity: int = 40 * 3600) -> None:
+                 history_capacity: int = 40 * 3600, average_frames: int = 1) -> None:
+        if int(average_frames) < 1:
+            raise ValueError(f"average_frames must be at least 1, got {average_frames}")
         self.smoothing = bool(smoothing)
+        self.average_frames = int(average_frames)
+        self._averaged: deque[tuple[int, float, float]] = deque()  # (seq, x, y) raw, of the last superframes
         self.kalman = ConstantVelocityKalman(accel_sigma_mps2=accel_sigma_mps2, measurement_sigma_m=measurement_sigma_m)
         self.max_speed_mps = float(max_speed_mps)
         self.speed_baseline_s = float(speed_baseline_s)
@@ -146,6 +157,7 @@ class PositionEstimator:
             self._reset_pending = False
             self.kalman.reset()
             self._recent_raw.clear()
+            self._averaged.clear()
         quality = (n_fresh / max(1, n_links)) * (0.5 if degraded else 1.0)
         x = y = None
         if transform is not None:
@@ -162,6 +174,8 @@ class PositionEstimator:
                 recent.append((t, rx, ry))
             if self.smoothing:
                 rx, ry = (float(w) for w in self.kalman.update(t, (rx, ry)))
+            elif self.average_frames > 1 and math.isfinite(rx) and math.isfinite(ry):
+                rx, ry = self._mean_of_last(int(seq), rx, ry)
             x, y = rx, ry
         if not (math.isfinite(u) and math.isfinite(v)):
             quality = 0.0
@@ -171,3 +185,16 @@ class PositionEstimator:
             latency_ms=(t_done_mono - t_report_mono) * 1e3, t_report_mono=float(t_report_mono),
             t_emit_mono=float(t_report_mono if t_emit_mono is None else t_emit_mono),
         )
+
+    def _mean_of_last(self, seq: int, x: float, y: float) -> tuple[float, float]:
+        """The mean of this superframe's raw position and those of the `average_frames` - 1 before
+        it, of the ones that had a position: a superframe seq skipped (lost, or nobody there)
+        leaves only the frames since."""
+        window = self._averaged
+        if window and window[-1][0] != seq - 1:
+            window.clear()
+        window.append((seq, x, y))
+        while len(window) > self.average_frames:
+            window.popleft()
+        n = len(window)
+        return sum(w[1] for w in window) / n, sum(w[2] for w in window) / n

@@ -1,5 +1,6 @@
 """Zones through the HTTP API of a live gateway (real uvicorn, real SQLite, the fixture model with an
-identity chart -> metres transform, so a fed epoch's chart position is its position in metres)."""
+identity chart -> metres transform and each superframe's own position served, not the mean of the
+last three, so a fed epoch's chart position is its position in metres)."""
 
 from __future__ import annotations
 
@@ -25,7 +26,7 @@ DESK = {"name": "desk", "polygon": [[1, 1], [3, 1], [3, 3], [1, 3]], "margin_m":
 @pytest.fixture
 def server(make_server, tmp_path):
     model = make_model_dir(tmp_path / "identity", transform=[[1, 0, 0], [0, 1, 0]])
-    return make_server(model, api_token=TOKEN)
+    return make_server(model, api_token=TOKEN, position_average_frames=1)
 
 
 def _zone_rows(server) -> list[dict]:

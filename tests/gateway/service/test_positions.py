@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from pcc.gateway.service.pipeline.positions import (
     ChartHistory,
@@ -89,3 +90,26 @@ def test_chart_history_wraps():
     mean, n = h.mean_between(20, 30)
     assert n == 5 and mean.tolist() == [22.0, -22.0]
     assert h.mean_between(0, 10)[1] == 0 and h.span() == (15.0, 24.0)
+
+
+def test_the_position_served_is_the_mean_of_the_last_consecutive_superframes():
+    est = PositionEstimator(average_frames=3)
+    est.set_transform(Transform(np.array([[1.0, 0, 0], [0, 1.0, 0]]), "affine", "calibration", 1, 0.0))
+    served = [_update(est, seq, seq / 40, (float(seq), -float(seq))) for seq in range(1, 6)]
+    assert [p.x for p in served] == [1.0, 1.5, 2.0, 3.0, 4.0] and served[-1].y == -4.0
+    assert (served[-1].u, served[-1].v) == (5.0, -5.0)  # the chart stays the network's own
+    # a lost superframe (seq 6) starts the mean afresh; so does an absence
+    assert _update(est, 7, 7 / 40, (7.0, 0.0)).x == 7.0
+    assert _update(est, 8, 8 / 40, (8.0, 0.0)).x == 7.5
+    est.absent(seq=9, t=9 / 40, n_fresh=14, degraded=False, t_report_mono=0.0, t_done_mono=0.0, t_emit_mono=0.0,
+               presence_score=0.1)
+    assert _update(est, 10, 10 / 40, (10.0, 0.0)).x == 10.0
+    # a non-finite chart is served as it is and kept out of the mean
+    assert not np.isfinite(_update(est, 11, 11 / 40, (np.nan, 0.0)).x)
+    assert _update(est, 12, 12 / 40, (12.0, 0.0)).x == 12.0
+    # the Kalman filter, when on, replaces the mean
+    kf = PositionEstimator(average_frames=3, smoothing=True)
+    kf.set_transform(Transform(np.array([[1.0, 0, 0], [0, 1.0, 0]]), "affine", "calibration", 1, 0.0))
+    assert _update(kf, 1, 0.0, (1.0, 0.0)).x == pytest.approx(1.0) and _update(kf, 2, 0.025, (2.0, 0.0)).x != 1.5
+    with pytest.raises(ValueError, match="at least 1"):
+        PositionEstimator(average_frames=0)
