@@ -68,8 +68,8 @@ class ServeSettings(BaseSettings):
     inference_inline_below_ms: float = Field(1.0, ge=0, le=25.0, description="run a model whose single-frame run "
                                              "takes at most this inline where the epoch arrives (no thread hand-over); "
                                              "0: always on the inference thread")
-    position_average_frames: int = Field(3, ge=1, le=40, description="the position served is the mean of the raw "
-                                         "positions of this many consecutive superframes (3: 25 ms of lag); 1: each "
+    position_average_frames: int = Field(3, ge=1, le=40, description="the chart served (and its position) is the "
+                                         "mean of this many consecutive superframes' (3: 25 ms of lag); 1: each "
                                          "superframe's own; not used with smoothing")
     smoothing: bool = Field(False, description="constant-velocity Kalman filter on the positions (replaces the mean)")
     kalman_accel_sigma_mps2: float = Field(1.0, gt=0)

@@ -126,7 +126,10 @@ def test_six_node_hosts_behind_pcc_serve_match_the_emulator(walk):
     def fresh(p: dict) -> bool:
         return p["x"] is not None and p["n_links"] == 14 and not p["degraded"]
 
-    common = sorted(k for k in ours.keys() & theirs.keys() if fresh(ours[k]) and fresh(theirs[k]))
+    # the gateway serves the mean of the last three superframes' charts: compare those whose two
+    # superframes before were fresh in both runs too
+    common = sorted(k for k in ours.keys() & theirs.keys()
+                    if all(j in ours and j in theirs and fresh(ours[j]) and fresh(theirs[j]) for j in (k, k - 1, k - 2)))
     worst = max((max(abs(ours[k]["x"] - theirs[k]["x"]), abs(ours[k]["y"] - theirs[k]["y"]),
                      *(abs(a - b) for a, b in zip(ours[k]["chart"], theirs[k]["chart"], strict=True))) for k in common),
                 default=None)

@@ -2,12 +2,14 @@
 
 Pure numpy, no I/O: the inference thread calls `PositionEstimator.update` once per superframe.
 
-By default the position served is the mean of the raw positions of the last `average_frames`
-consecutive superframes (3: 75 ms, a lag of 25 ms, a walker's 3 cm). The chart's error is mostly
-independent from one frame to the next (a lively room's fan and curtain, the receiver noise), so
-three frames cut the MAE on unseen days by a fifth (docs/results.md, "Served positions: the
-mean of the last frames"); a missing superframe, an absence or a new transform starts the mean
-afresh. `u`, `v` and the chart history stay the network's own output of that superframe.
+By default the chart served, and so the position (the transform is affine: the mean of the
+transformed charts is the transform of their mean), is the mean of the network's outputs of the
+last `average_frames` consecutive superframes (3: 75 ms, a lag of 25 ms, a walker's 3 cm). The
+chart's error is mostly independent from one frame to the next (a lively room's fan and
+curtain, the receiver noise), so three frames cut the MAE on unseen days by a fifth
+(docs/results.md, "Served positions: the mean of the last frames"); a missing superframe, an
+absence or a new transform starts the mean afresh. The chart history (calibration intervals)
+keeps each superframe's own output.
 
 Smoothing (`smoothing`, off by default; it replaces the mean) is a constant-velocity Kalman filter in metres (state x, y, vx, vy). Its two knobs
 have physical meaning: `accel_sigma_mps2`, how hard a walker accelerates (about 1 m/s^2 for
@@ -19,7 +21,7 @@ Quality, in [0, 1], is the product of
 * the fraction of the model's links that were fresh in this superframe (missing links are filled
   with their training mean: the position then rests on less evidence),
 * 0.5 when the acquisition marked the epoch degraded,
-* a plausibility factor from the speed implied by the raw position's displacement over the last
+* a plausibility factor from the speed implied by the position's displacement over the last
   `speed_baseline_s` (0.5 s; frame to frame, the chart's own noise of a few decimetres would look
   like 10 m/s): 1 up to `max_speed_mps` (people do not run through offices), then decaying as
   exp(-excess/vmax). Skipped until 0.2 s of history exist;
@@ -119,7 +121,7 @@ class PositionEstimator:
             raise ValueError(f"average_frames must be at least 1, got {average_frames}")
         self.smoothing = bool(smoothing)
         self.average_frames = int(average_frames)
-        self._averaged: deque[tuple[int, float, float]] = deque()  # (seq, x, y) raw, of the last superframes
+        self._averaged: deque[tuple[int, float, float]] = deque()  # (seq, u, v): the network's, last superframes
         self.kalman = ConstantVelocityKalman(accel_sigma_mps2=accel_sigma_mps2, measurement_sigma_m=measurement_sigma_m)
         self.max_speed_mps = float(max_speed_mps)
         self.speed_baseline_s = float(speed_baseline_s)
@@ -158,6 +160,8 @@ class PositionEstimator:
             self.kalman.reset()
             self._recent_raw.clear()
             self._averaged.clear()
+        if self.average_frames > 1 and not self.smoothing and math.isfinite(u) and math.isfinite(v):
+            u, v = self._mean_of_last(int(seq), u, v)
         quality = (n_fresh / max(1, n_links)) * (0.5 if degraded else 1.0)
         x = y = None
         if transform is not None:
@@ -174,8 +178,6 @@ class PositionEstimator:
                 recent.append((t, rx, ry))
             if self.smoothing:
                 rx, ry = (float(w) for w in self.kalman.update(t, (rx, ry)))
-            elif self.average_frames > 1 and math.isfinite(rx) and math.isfinite(ry):
-                rx, ry = self._mean_of_last(int(seq), rx, ry)
             x, y = rx, ry
         if not (math.isfinite(u) and math.isfinite(v)):
             quality = 0.0
@@ -186,14 +188,14 @@ class PositionEstimator:
             t_emit_mono=float(t_report_mono if t_emit_mono is None else t_emit_mono),
         )
 
-    def _mean_of_last(self, seq: int, x: float, y: float) -> tuple[float, float]:
-        """The mean of this superframe's raw position and those of the `average_frames` - 1 before
-        it, of the ones that had a position: a superframe seq skipped (lost, or nobody there)
-        leaves only the frames since."""
+    def _mean_of_last(self, seq: int, u: float, v: float) -> tuple[float, float]:
+        """The mean of this superframe's chart and those of the `average_frames` - 1 before it, of
+        the ones that had one: a superframe seq skipped (lost, or nobody there) leaves only the
+        frames since."""
         window = self._averaged
         if window and window[-1][0] != seq - 1:
             window.clear()
-        window.append((seq, x, y))
+        window.append((seq, u, v))
         while len(window) > self.average_frames:
             window.popleft()
         n = len(window)

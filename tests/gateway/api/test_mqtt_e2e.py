@@ -214,8 +214,12 @@ def test_mqtt_end_to_end(e2e):
             pytest.xfail(f"the shipped model's live MAE on this emulator is {live['mae_m']} m "
                          f"(> {MODEL_MAE_LIMIT_M} m): it does not fit the simulator any more; retrain (make model)")
         assert len(truth) >= 3, "the walk should cross the quadrants' edges a few times in 30 s"
-        # the shipped model's error (MAE about 0.24 m) against a 0.3 m margin: a short visit close
-        # to an edge can go unnoticed, so not every true event is found; what is found is real
-        assert found >= 0.5 * len(truth) and real >= 0.75 * len(got)
+        # the shipped model's error (MAE about 0.2 m) against a 0.3 m margin: a short visit close
+        # to an edge can go unnoticed, so not every true event is found, and a stretch of a second
+        # near an edge can read as the neighbouring quadrant. Over the 16 drawn-day recordings of
+        # bench/compare_served_mean.py (552 true events) the served positions find 88 % of the true
+        # events and 92 % of theirs are real; here about 7 events in 30 s, of which one unlucky
+        # stretch makes two unreal: at least 60 % real and half found (a broken chain gives none)
+        assert found >= 0.5 * len(truth) and real >= 0.6 * len(got)
     finally:
         rec.close()

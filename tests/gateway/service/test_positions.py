@@ -97,7 +97,9 @@ def test_the_position_served_is_the_mean_of_the_last_consecutive_superframes():
     est.set_transform(Transform(np.array([[1.0, 0, 0], [0, 1.0, 0]]), "affine", "calibration", 1, 0.0))
     served = [_update(est, seq, seq / 40, (float(seq), -float(seq))) for seq in range(1, 6)]
     assert [p.x for p in served] == [1.0, 1.5, 2.0, 3.0, 4.0] and served[-1].y == -4.0
-    assert (served[-1].u, served[-1].v) == (5.0, -5.0)  # the chart stays the network's own
+    assert (served[-1].u, served[-1].v) == (4.0, -4.0)  # the chart served is the same mean: x, y its transform
+    kept, n = est.history.mean_between(5 / 40, 5 / 40)  # calibration intervals: the network's own output
+    assert n == 1 and kept.tolist() == [5.0, -5.0]
     # a lost superframe (seq 6) starts the mean afresh; so does an absence
     assert _update(est, 7, 7 / 40, (7.0, 0.0)).x == 7.0
     assert _update(est, 8, 8 / 40, (8.0, 0.0)).x == 7.5
