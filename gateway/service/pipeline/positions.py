@@ -11,10 +11,10 @@ curtain, the receiver noise), so three frames cut the MAE on unseen days by a fi
 absence or a new transform starts the mean afresh. The chart history (calibration intervals)
 keeps each superframe's own output.
 
-Smoothing (`smoothing`, off by default; it replaces the mean) is a constant-velocity Kalman filter in metres (state x, y, vx, vy). Its two knobs
-have physical meaning: `accel_sigma_mps2`, how hard a walker accelerates (about 1 m/s^2 for
-walking with turns), and `measurement_sigma_m`, the chart's error after calibration (about the
-MAE, 0.2-0.3 m). It runs only once a transform is known: in chart units those numbers mean
+Smoothing (`smoothing`, off by default; it replaces the mean) is a constant-velocity Kalman
+filter in metres (state x, y, vx, vy). Its two knobs have physical meaning: `accel_sigma_mps2`,
+how hard a walker accelerates (about 1 m/s^2 for walking with turns), and `measurement_sigma_m`,
+the chart's error after calibration (about the MAE, 0.2-0.3 m). It runs only once a transform is known: in chart units those numbers mean
 nothing. Changing the transform resets it.
 
 Quality, in [0, 1], is the product of
