@@ -39,8 +39,9 @@ def _model() -> Path:
 def test_streamed_mae_after_live_calibration_matches_offline_evaluation(tmp_path):
     model = _model()
     offline = offline_evaluate(model, tmp_path, "P1", minutes=1.0, seed=12)
-    # the same recording through the gateway's own pipeline (ring buffer -> positions), offline
-    replayed = replay_json(tmp_path / "P1_eval.h5", model)
+    # the same recording through the gateway's own pipeline (ring buffer -> positions), offline,
+    # each superframe's own position as `pcc evaluate` scores it (the gateway serves the mean of three)
+    replayed = replay_json(tmp_path / "P1_eval.h5", model, "--average-frames", "1")
     results = {"model": str(model), "offline": {k: offline[k] for k in ("mae_m", "ce90_m", "n")},
                "replay": {k: replayed[k] for k in ("mae_m", "ce90_m", "n", "fps", "latency_ms_p50", "latency_ms_p99")}}
     for smoothing in (False, True):

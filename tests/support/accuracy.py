@@ -24,16 +24,23 @@ def read_truth(path: Path) -> np.ndarray:
     return np.array(rows, dtype=np.float64).reshape(-1, 3)
 
 
+MIN_POINT_SPACING_M = 0.1
+
+
 def calibration_points(truth: np.ndarray, t_from: float, t_to: float, k: int = 20, half_window_s: float = 0.1) -> list[dict]:
     """K reference points spread over [t_from, t_to]: the true mean position over a short window
-    and that window's interval (the gateway averages its own chart over the same frames)."""
-    points = []
+    and that window's interval (the gateway averages its own chart over the same frames). A
+    window within `MIN_POINT_SPACING_M` of a point already taken (the walker stood still) is left
+    out, as a surveyor would: the gateway refuses two points at one place."""
+    points: list[dict] = []
     for tc in np.linspace(t_from + half_window_s, t_to - half_window_s, k):
         sel = np.abs(truth[:, 0] - tc) <= half_window_s
         if sel.sum() < 3:
             continue
-        points.append({"x": float(truth[sel, 1].mean()), "y": float(truth[sel, 2].mean()),
-                       "t_start": float(truth[sel, 0].min()), "t_end": float(truth[sel, 0].max())})
+        x, y = float(truth[sel, 1].mean()), float(truth[sel, 2].mean())
+        if any(np.hypot(x - p["x"], y - p["y"]) < MIN_POINT_SPACING_M for p in points):
+            continue
+        points.append({"x": x, "y": y, "t_start": float(truth[sel, 0].min()), "t_end": float(truth[sel, 0].max())})
     return points
 
 
@@ -70,8 +77,9 @@ def offline_evaluate(model: Path, work: Path, person: str, minutes: float, seed:
     return json.loads(r.stdout.strip().splitlines()[-1])
 
 
-def replay_json(data: Path, model: Path) -> dict:
-    r = subprocess.run([sys.executable, "-m", "pcc.cli", "replay", str(data), "--model", str(model), "--quiet"],
+def replay_json(data: Path, model: Path, *options: str) -> dict:
+    """`pcc replay DATA --model MODEL OPTIONS...`'s summary."""
+    r = subprocess.run([sys.executable, "-m", "pcc.cli", "replay", str(data), "--model", str(model), "--quiet", *options],
                        cwd=REPO, check=True, capture_output=True, text=True, timeout=600)
     return json.loads(r.stdout.strip().splitlines()[-1])
 
