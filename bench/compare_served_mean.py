@@ -21,22 +21,20 @@ import json
 import sys
 from pathlib import Path
 
+import h5py
 import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from pcc.gateway.service.zones.geometry import Zone, ZoneTracker  # noqa: E402
-from pcc.models.robustness import _chart, simulate_day  # noqa: E402
-from pcc.runtime import affine  # noqa: E402
+from pcc.models.evaluate import evaluate  # noqa: E402
+from pcc.models.robustness import simulate_day  # noqa: E402
+from tests.support.zones import QUADRANTS, matched, rule_events  # noqa: E402
 
 PEOPLE = (("P1", 1), ("P2", 2))
 DAYS = (1, 2, 3, 4)
 FRAMES = (1, 2, 3, 4, 6, 8, 12)
-QUADRANTS = [Zone.build(k, f"q{i}{j}", [[x0, y0], [x0 + 2.5, y0], [x0 + 2.5, y0 + 2.0], [x0, y0 + 2.0]],
-                        margin_m=0.3, dwell_s=1.0)
-             for k, (i, x0, j, y0) in enumerate((i, x0, j, y0) for i, x0 in enumerate((3.4, 5.9))
-                                                for j, y0 in enumerate((1.8, 3.8)))]
+ZONES = [{**zone, "id": k} for k, zone in enumerate(QUADRANTS)]
 TOLERANCE_S = 1.5
 
 
@@ -49,16 +47,8 @@ def mean_of_last(xy: np.ndarray, n: int) -> np.ndarray:
 
 
 def zone_events(t: np.ndarray, xy: np.ndarray) -> list[tuple[int, str, float]]:
-    tracker = ZoneTracker(QUADRANTS)
-    out = []
-    for ti, p in zip(t, xy, strict=True):
-        at = (float(p[0]), float(p[1])) if np.isfinite(p).all() else None
-        out += [(e.zone, e.event, e.t) for e in tracker.update(float(ti), at)[1]]
-    return out
-
-
-def matched(a: list, b: list) -> int:
-    return sum(any(x[:2] == y[:2] and abs(x[2] - y[2]) <= TOLERANCE_S for y in b) for x in a)
+    path = [(ti, (float(p[0]), float(p[1])) if np.isfinite(p).all() else None) for ti, p in zip(t, xy, strict=True)]
+    return rule_events(path, ZONES, -np.inf, -np.inf, np.inf)
 
 
 def room_rows(model: Path, work: Path, scenario: str) -> dict:
@@ -67,20 +57,21 @@ def room_rows(model: Path, work: Path, scenario: str) -> dict:
     for person, seed in PEOPLE:
         for day in DAYS:
             walk, empty = simulate_day(work, person, seed, day, minutes=3.0, base=scenario)
-            m, data, chart = _chart(model, walk, with_position=True, empty_room=empty)
-            xy = affine.apply(np.asarray(m.info.transform.matrix), chart)
-            truth = data.position.astype(np.float64)
+            scored = evaluate(model, walk, empty_room=empty)  # the chart in metres, the model's transform
+            xy, truth = scored.estimate_m, scored.position_m
+            with h5py.File(walk, "r") as f:
+                t = np.asarray(f["t"][: len(xy)], dtype=np.float64)
             walker = np.isfinite(truth).all(axis=1)
-            true_events = zone_events(data.t, truth)
+            true_events = zone_events(t, truth)
             for n in FRAMES:
                 served = mean_of_last(xy, n)
                 e = np.linalg.norm(served - truth, axis=1)[walker]
                 errors[n].append((person, float(e.mean()), float(np.percentile(e, 90))))
-                got = zone_events(data.t, np.where(walker[:, None], served, np.nan))
+                got = zone_events(t, np.where(walker[:, None], served, np.nan))
                 z = zones[n]
-                z[0] += matched(true_events, got)
+                z[0] += matched(true_events, got, TOLERANCE_S)
                 z[1] += len(true_events)
-                z[2] += matched(got, true_events)
+                z[2] += matched(got, true_events, TOLERANCE_S)
                 z[3] += len(got)
     out = {}
     for n in FRAMES:

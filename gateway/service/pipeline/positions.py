@@ -14,8 +14,8 @@ keeps each superframe's own output.
 Smoothing (`smoothing`, off by default; it replaces the mean) is a constant-velocity Kalman
 filter in metres (state x, y, vx, vy). Its two knobs have physical meaning: `accel_sigma_mps2`,
 how hard a walker accelerates (about 1 m/s^2 for walking with turns), and `measurement_sigma_m`,
-the chart's error after calibration (about the MAE, 0.2-0.3 m). It runs only once a transform is known: in chart units those numbers mean
-nothing. Changing the transform resets it.
+the chart's error after calibration (about the MAE, 0.2-0.3 m). It runs only once a transform
+is known: in chart units those numbers mean nothing. Changing the transform resets it.
 
 Quality, in [0, 1], is the product of
 * the fraction of the model's links that were fresh in this superframe (missing links are filled
@@ -121,7 +121,8 @@ class PositionEstimator:
             raise ValueError(f"average_frames must be at least 1, got {average_frames}")
         self.smoothing = bool(smoothing)
         self.average_frames = int(average_frames)
-        self._averaged: deque[tuple[int, float, float]] = deque()  # (seq, u, v): the network's, last superframes
+        # (seq, u, v): the network's charts of the last superframes, as many as the mean takes
+        self._averaged: deque[tuple[int, float, float]] = deque(maxlen=self.average_frames)
         self.kalman = ConstantVelocityKalman(accel_sigma_mps2=accel_sigma_mps2, measurement_sigma_m=measurement_sigma_m)
         self.max_speed_mps = float(max_speed_mps)
         self.speed_baseline_s = float(speed_baseline_s)
@@ -196,7 +197,5 @@ class PositionEstimator:
         if window and window[-1][0] != seq - 1:
             window.clear()
         window.append((seq, u, v))
-        while len(window) > self.average_frames:
-            window.popleft()
         n = len(window)
         return sum(w[1] for w in window) / n, sum(w[2] for w in window) / n

@@ -18,11 +18,11 @@ import httpx
 import pytest
 
 from pcc.gateway.service.gateway import find_default_model
-from pcc.gateway.service.zones.geometry import Zone, ZoneTracker
 from tests.support.accuracy import read_truth, score
 from tests.support.broker import MOSQUITTO_HOW, Mosquitto, Recorder, mosquitto_binary, retained
 from tests.support.procs import start_emulator, start_gateway, wait_for_position
 from tests.support.require import require
+from tests.support.zones import DWELL_S, QUADRANTS, matched, rule_events
 
 pytestmark = pytest.mark.realtime  # wall-clock rates and deadlines: `make test` runs it alone
 
@@ -33,29 +33,9 @@ GW = "e2e"
 BASE = f"pcc/{GW}"
 DISCOVERY = f"homeassistant/device/{GW}/config"
 TOKEN = "mqtt-e2e"
-MARGIN_M, DWELL_S = 0.3, 1.0
-# the four quadrants of the office's walking zone (x 3.4-8.4 m, y 1.8-5.8 m): about 20 events a minute
-QUADRANTS = [{"name": f"q{i}{j}", "polygon": [[x0, y0], [x0 + 2.5, y0], [x0 + 2.5, y0 + 2.0], [x0, y0 + 2.0]],
-              "margin_m": MARGIN_M, "dwell_s": DWELL_S}
-             for i, x0 in enumerate((3.4, 5.9)) for j, y0 in enumerate((1.8, 3.8))]
-# and the plain polygon test on the left half: events whatever the model's accuracy, for the replay
+# besides the quadrants (tests/support/zones.py), the plain polygon test on the left half: events
+# whatever the model's accuracy, for the replay
 RAW = {"name": "raw", "polygon": [[3.4, 1.8], [5.9, 1.8], [5.9, 5.8], [3.4, 5.8]], "margin_m": 0.0, "dwell_s": 0.0}
-
-
-def _rule_events(path, zones: list[dict], t_start: float, t_from: float, t_to: float) -> list[tuple[int, str, float]]:
-    """The hysteresis applied to a path of (t, (x, y) or None) from `t_start` (when the gateway's
-    tracker got the zones, all unoccupied) on; the events between `t_from` and `t_to`."""
-    tracker = ZoneTracker([Zone.build(z["id"], z["name"], z["polygon"], margin_m=z["margin_m"], dwell_s=z["dwell_s"])
-                           for z in zones])
-    events = []
-    for t, xy in path:
-        if t >= t_start:
-            events += [(e.zone, e.event, e.t) for e in tracker.update(float(t), xy)[1] if t_from <= e.t <= t_to]
-    return events
-
-
-def _matched(a, b, tolerance_s: float) -> int:
-    return sum(any(x[:2] == y[:2] and abs(x[2] - y[2]) <= tolerance_s for y in b) for x in a)
 
 
 class _WsPositions(threading.Thread):
@@ -189,11 +169,11 @@ def test_mqtt_end_to_end(e2e):
         # the rule replayed on the positions the gateway streamed gives the events it stored
         seen = [(p["t"], (p["x"], p["y"]) if p.get("present", True) and p["x"] is not None else None)
                 for p in stream.positions]
-        replay = _rule_events(seen, zones, t_zones, *window)
+        replay = rule_events(seen, zones, t_zones, *window)
         print(f"zone events: gateway {len(got)}, the rule on its positions {len(replay)}, "
-              f"matched {_matched(replay, got, 0.3)}")
+              f"matched {matched(replay, got, 0.3)}")
         assert len(replay) >= 2, "the plain-test zone should see the walk cross its edge"
-        assert _matched(replay, got, 0.3) >= 0.9 * len(replay) and _matched(got, replay, 0.3) >= 0.9 * len(got)
+        assert matched(replay, got, 0.3) >= 0.9 * len(replay) and matched(got, replay, 0.3) >= 0.9 * len(got)
 
         # killed without a goodbye: the broker publishes the last will
         e2e["gw"].proc.send_signal(signal.SIGKILL)
@@ -205,9 +185,9 @@ def test_mqtt_end_to_end(e2e):
         truth_path = read_truth(work / "truth.csv")
         quadrants = zones[:len(QUADRANTS)]
         got = [e for e in got if e[0] in {z["id"] for z in quadrants}]
-        truth = _rule_events([(t, (x, y)) for t, x, y in truth_path], quadrants, t_zones, *window)
+        truth = rule_events([(t, (x, y)) for t, x, y in truth_path], quadrants, t_zones, *window)
         live = score([p for p in stream.positions if p["x"] is not None and p["t"] >= t_zones], truth_path)
-        found, real = _matched(truth, got, 1.5), _matched(got, truth, 1.5)
+        found, real = matched(truth, got, 1.5), matched(got, truth, 1.5)
         print(f"live MAE {live['mae_m']} m; truth {[(z, e, round(t - t_zone, 1)) for z, e, t in truth]}; "
               f"found {found} of {len(truth)} true events, {real} of {len(got)} real")
         if live["mae_m"] > MODEL_MAE_LIMIT_M:
