@@ -64,15 +64,18 @@ def cpu_s(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / CLK_TCK
 
 
-def thread_cpu_s(pid: int) -> dict[str, float]:
-    """CPU seconds of each of the process's threads by kernel name (the same names summed)."""
-    out: dict[str, float] = {}
+def thread_cpu_s(pid: int) -> dict[str, tuple[float, float]]:
+    """(user, system) CPU seconds of each of the process's threads by kernel name (the same names
+    summed). The system share is the kernel's work for the thread: its reads, writes, waits and
+    wake-ups, which no change to the gateway's Python can remove."""
+    out: dict[str, tuple[float, float]] = {}
     for tid in os.listdir(f"/proc/{pid}/task"):
         with contextlib.suppress(OSError):
             task = Path(f"/proc/{pid}/task/{tid}")
             fields = (task / "stat").read_text().rsplit(")", 1)[1].split()
             name = (task / "comm").read_text().strip()
-            out[name] = out.get(name, 0.0) + (int(fields[11]) + int(fields[12])) / CLK_TCK
+            user, system = out.get(name, (0.0, 0.0))
+            out[name] = (user + int(fields[11]) / CLK_TCK, system + int(fields[12]) / CLK_TCK)
     return out
 
 
@@ -85,6 +88,14 @@ def rss_mb(pid: int) -> float:
 
 def loadavg() -> list[float]:
     return [float(v) for v in Path("/proc/loadavg").read_text().split()[:3]]
+
+
+def host_ticks() -> tuple[int, int]:
+    """(steal, all) jiffies of the machine's CPUs since boot (/proc/stat): on a VM, steal is the time
+    the host ran someone else on our vCPUs. The same code measures 2-3x more CPU a superframe in a
+    busy spell of the host than in a quiet one (docs/performance.md), which loadavg does not show."""
+    fields = [int(v) for v in Path("/proc/stat").read_text().split("\n", 1)[0].split()[1:]]
+    return fields[7], sum(fields[:8])
 
 
 def health(base: str) -> dict:
@@ -184,13 +195,14 @@ def p99(values) -> float | None:
 # ---- phases ------------------------------------------------------------------------------------------
 def measure(pid: int, base: str, seconds: float) -> dict:
     """Process CPU over wall, superframes and acquisition CPU from /health, over `seconds`."""
-    h0, c0, t0, la0, th0 = health(base), cpu_s(pid), time.monotonic(), loadavg(), thread_cpu_s(pid)
+    h0, c0, t0, la0, th0, st0 = health(base), cpu_s(pid), time.monotonic(), loadavg(), thread_cpu_s(pid), host_ticks()
     rows0 = h0["position_log"].get("written", 0)
     time.sleep(seconds)
-    h1, c1, t1, th1 = health(base), cpu_s(pid), time.monotonic(), thread_cpu_s(pid)
+    h1, c1, t1, th1, st1 = health(base), cpu_s(pid), time.monotonic(), thread_cpu_s(pid), host_ticks()
     sf0, sf1 = h0["superframe"], h1["superframe"]
     wall = t1 - t0
     epochs = sf1["epochs"] - sf0["epochs"]
+    ms = max(epochs, 1)  # per superframe
     acq_cpu = sf1.get("acquisition_cpu_s", 0.0) - sf0.get("acquisition_cpu_s", 0.0)
     lost = sum(n["lost_events"] for n in h1["nodes"]) - sum(n["lost_events"] for n in h0["nodes"])
     return {
@@ -208,11 +220,14 @@ def measure(pid: int, base: str, seconds: float) -> dict:
         "position_complete_ms_p50": h1["inference"].get("position_complete_ms_p50"),
         "position_complete_ms_p99": h1["inference"].get("position_complete_ms_p99"),
         "positions_per_s": h1["positions"]["rate_hz"],
-        "threads_cpu_ms_per_superframe": {name: round((th1[name] - th0.get(name, 0.0)) * 1e3 / max(epochs, 1), 3)
-                                           for name in th1 if th1[name] - th0.get(name, 0.0) > 0},
+        "threads_cpu_ms_per_superframe": {name: round((sum(th1[name]) - sum(th0.get(name, (0.0, 0.0)))) * 1e3 / ms, 3)
+                                          for name in th1 if sum(th1[name]) > sum(th0.get(name, (0.0, 0.0)))},
+        "threads_system_ms_per_superframe": {name: round((th1[name][1] - th0.get(name, (0.0, 0.0))[1]) * 1e3 / ms, 3)
+                                             for name in th1 if sum(th1[name]) > sum(th0.get(name, (0.0, 0.0)))},
         "consumers_cpu_ms_per_superframe": round((sf1.get("consumers_cpu_s", 0.0) - sf0.get("consumers_cpu_s", 0.0))
                                                  * 1e3 / max(epochs, 1), 3),
         "loadavg": [la0, loadavg()],
+        "host_steal_fraction": round((st1[0] - st0[0]) / max(1, st1[1] - st0[1]), 4),
     }
 
 
