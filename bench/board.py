@@ -98,6 +98,23 @@ def host_ticks() -> tuple[int, int]:
     return fields[7], sum(fields[:8])
 
 
+def reference_ms() -> float:
+    """CPU ms of a fixed piece of work (Python loops and small numpy calls, like a superframe's),
+    the least of three, run here: how fast the host is right now. On this VM it moves with the
+    gateway's own figures (2-3x between spells) where steal and loadavg stay flat."""
+    x = np.ones((14, 180), np.complex128)
+    best = float("inf")
+    for _ in range(3):
+        t0 = time.thread_time()
+        total = 0
+        for i in range(20000):
+            total += i % 7
+        for _ in range(200):
+            np.fft.fft(x, axis=-1).real.sum()
+        best = min(best, time.thread_time() - t0)
+    return round(best * 1e3, 2)
+
+
 def health(base: str) -> dict:
     return httpx.get(base + "/health", timeout=120).json()  # slow under a flood of clients: that is the service degrading
 
@@ -195,6 +212,7 @@ def p99(values) -> float | None:
 # ---- phases ------------------------------------------------------------------------------------------
 def measure(pid: int, base: str, seconds: float) -> dict:
     """Process CPU over wall, superframes and acquisition CPU from /health, over `seconds`."""
+    ref0 = reference_ms()
     h0, c0, t0, la0, th0, st0 = health(base), cpu_s(pid), time.monotonic(), loadavg(), thread_cpu_s(pid), host_ticks()
     rows0 = h0["position_log"].get("written", 0)
     time.sleep(seconds)
@@ -228,6 +246,7 @@ def measure(pid: int, base: str, seconds: float) -> dict:
                                                  * 1e3 / max(epochs, 1), 3),
         "loadavg": [la0, loadavg()],
         "host_steal_fraction": round((st1[0] - st0[0]) / max(1, st1[1] - st0[1]), 4),
+        "host_reference_ms": [ref0, reference_ms()],  # before and after the window: the host's speed
     }
 
 

@@ -19,6 +19,7 @@ from pathlib import Path
 import click
 
 from pcc.errors import UserError
+from pcc.gateway.event_loop import loop_factory, loop_name
 
 
 def _simulated_mesh(settings):
@@ -97,10 +98,12 @@ def run_gateway(settings, config_path: Path | None = None, node_urls: str | None
         max_connections = descriptor_budget(settings.max_connections)  # below the descriptor limit
         sock = listen_socket(settings.host, settings.port, send_buffer_bytes=settings.send_buffer_bytes)
 
+        new_loop = loop_factory(settings.event_loop)
+
         def source_factory(sink):
             from pcc.gateway.acquisition.runner import Acquisition
 
-            return Acquisition(mesh_config, on_epoch=sink.on_epoch, on_event=sink.on_event)
+            return Acquisition(mesh_config, on_epoch=sink.on_epoch, on_event=sink.on_event, loop_factory=new_loop)
 
         # The writer threads, the inference thread (a slow model) and the event loop hold the GIL
         # in turns; with Python's 5 ms default a woken thread can wait several intervals for it.
@@ -130,7 +133,8 @@ def run_gateway(settings, config_path: Path | None = None, node_urls: str | None
                 t = gateway.estimator.transform
                 click.echo(f"model {gateway.model.path} ({gateway.model.sha256[:12]}), "
                            f"{'calibrated from ' + t.source if t else 'uncalibrated'}, "
-                           f"database {settings.database_url() if not settings.db_url else 'from --db'}", err=True)
+                           f"database {settings.database_url() if not settings.db_url else 'from --db'}, "
+                           f"event loop {loop_name(loop)}", err=True)
                 if gateway.mqtt is not None:
                     click.echo(f"mqtt {mqtt.redacted_url()}, topics {gateway.mqtt.topics.base}/... "
                                f"(gateway id {gateway.mqtt.settings.gateway_id})", err=True)
@@ -140,8 +144,8 @@ def run_gateway(settings, config_path: Path | None = None, node_urls: str | None
             finally:
                 await gateway.stop()
 
-        with contextlib.suppress(KeyboardInterrupt):
-            asyncio.run(main())
+        with contextlib.suppress(KeyboardInterrupt), asyncio.Runner(loop_factory=new_loop) as runner:
+            runner.run(main())
     finally:
         if emulated is not None:
             emulated.stop()

@@ -10,7 +10,8 @@
         health() a typed snapshot of node, link and superframe counters.
         stop()   STOPs the nodes and closes the ports.
 
-All of it runs in a thread of its own, `pcc-acquisition`, on an asyncio event loop of its own:
+All of it runs in a thread of its own, `pcc-acquisition`, on an event loop of its own (`loop_factory`;
+`pcc serve` gives uvloop's where it is installed, `pcc.gateway.event_loop`):
 the six links (read and written without blocking, `serial_link.py`), the node sessions, the SYNC
 clock, the ring buffer and the hand-off of each epoch. The service's event loop (HTTP, WebSocket,
 SSE, MQTT, the database) is another thread, so however busy its clients keep it, nothing of its
@@ -81,9 +82,11 @@ class Acquisition:
     """Drives the mesh and assembles epochs. See the module docstring for the life cycle."""
 
     def __init__(self, config: MeshConfig, on_epoch: EpochCallback | None = None,
-                 on_event: EventCallback | None = None, *, own_thread: bool = True) -> None:
+                 on_event: EventCallback | None = None, *, own_thread: bool = True,
+                 loop_factory: Callable[[], asyncio.AbstractEventLoop] = asyncio.new_event_loop) -> None:
         self.config = config
         self.own_thread = own_thread
+        self._loop_factory = loop_factory  # the thread's event loop (pcc.gateway.event_loop)
         self._thread: threading.Thread | None = None
         self._cpu_clock: int | None = None  # the acquisition thread's CPU clock (time.pthread_getcpuclockid)
         self._cpu_s_at_end = 0.0  # its last reading, once the thread has ended
@@ -158,7 +161,7 @@ class Acquisition:
         if not self.own_thread:
             await self._start_here(wait_for_nodes)
             return
-        loop = asyncio.new_event_loop()
+        loop = self._loop_factory()
         self._thread = threading.Thread(target=self._thread_main, args=(loop,), name="pcc-acquisition", daemon=True)
         self._thread.start()
         try:
@@ -297,11 +300,20 @@ class Acquisition:
             for s in self.sessions:
                 if s.send_sync(frame):
                     self.syncs_sent += 1
-            loop.call_at(tick.deadline_monotonic + deadline_s + 1e-4, self._poll)
+            loop.call_at(tick.deadline_monotonic + deadline_s + 1e-4, self._poll_at, tick.deadline_monotonic + deadline_s)
             self._poll()
             now = time.monotonic()
             for s in self.sessions:
                 s.check_liveness(now)
+
+    def _poll_at(self, deadline_monotonic: float) -> None:
+        """An epoch deadline's timer. A loop whose timers keep milliseconds (uvloop's) may run it up
+        to about a millisecond early: it then comes back once the deadline has passed, so the
+        superframe is released at its deadline, not at the next SYNC."""
+        if time.monotonic() < deadline_monotonic:
+            self._loop.call_at(deadline_monotonic + 1e-3, self._poll_at, deadline_monotonic)
+            return
+        self._poll()
 
     def _poll(self) -> None:
         if self.ring.pending:

@@ -13,6 +13,7 @@ from typing import Any
 from pydantic import Field
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
+from pcc.gateway.event_loop import EventLoopChoice
 from pcc.gateway.settings_file import load_table_settings
 
 
@@ -64,6 +65,9 @@ class ServeSettings(BaseSettings):
 
     gil_switch_interval_s: float = Field(0.0005, gt=0, le=0.1, description="sys.setswitchinterval for serve: "
                                          "how long the inference thread may wait for the GIL (Python's default is 5 ms)")
+    event_loop: EventLoopChoice = Field("auto", description="the event loop of the service's and the acquisition's "
+                                        "threads: uvloop's where it is installed ('auto'), 'uvloop', or asyncio's own "
+                                        "'asyncio' (pcc.gateway.event_loop)")
     inference_threads: int = Field(1, ge=1, le=64, description="onnxruntime intra-op threads")
     inference_inline_below_ms: float = Field(1.0, ge=0, le=25.0, description="run a model whose single-frame run "
                                              "takes at most this inline where the epoch arrives (no thread hand-over); "

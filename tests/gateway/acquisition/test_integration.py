@@ -18,6 +18,7 @@ from pcc.gateway.acquisition.recorder import EpochRecorder, replay_epochs
 from pcc.gateway.acquisition.runner import Acquisition
 from pcc.gateway.acquisition.settings import load_mesh_config
 from pcc.gateway.contract import MeshEvent
+from pcc.gateway.event_loop import loop_factory
 from pcc.runtime.preprocessing import CirPreprocessor
 from pcc.simulator import load_scenario
 from tests.support.emulate_proc import emulate
@@ -45,11 +46,11 @@ class StateLog:
         return None
 
 
-async def acquire(urls: list[str], seconds: float, *, recorder_path=None, on_epoch=None, **kwargs):
+async def acquire(urls: list[str], seconds: float, *, recorder_path=None, on_epoch=None, event_loop="asyncio", **kwargs):
     cfg = load_mesh_config(node_urls=",".join(urls), **kwargs)
     epochs = []
     states = StateLog()
-    acq = Acquisition(cfg, on_epoch=epochs.append, on_event=states)
+    acq = Acquisition(cfg, on_epoch=epochs.append, on_event=states, loop_factory=loop_factory(event_loop))
     if on_epoch is not None:
         acq.add_listener(on_epoch)
     recorder = EpochRecorder(recorder_path, cfg) if recorder_path is not None else None
@@ -153,11 +154,12 @@ def _recorded_seqs(path) -> str:
     return f"{len(seq)} from {seq[0]} to {seq[-1]}, steps at {[(int(seq[i]), int(seq[i + 1])) for i in steps]}; sizes {sizes}"
 
 
-def test_faults_corrupt_bytes_node_gone_node_silent():
+@pytest.mark.parametrize("event_loop", ["asyncio", "uvloop"])  # pcc serve's acquisition runs on uvloop's
+def test_faults_corrupt_bytes_node_gone_node_silent(event_loop):
     faults = ("corrupt_rate=1e-4", "node4.disconnect_after_s=2", "node4.disconnect_down_s=5",
               "node2.stall_after_s=3", "node2.stall_s=0")  # fmt: skip
     with emulate(*faults) as urls:
-        cfg, acq, epochs, h, states, wall, cpu = asyncio.run(acquire(urls, 10.5))
+        cfg, acq, epochs, h, states, wall, cpu = asyncio.run(acquire(urls, 10.5, event_loop=event_loop))
 
     t_emit = np.array([e.t_emit_monotonic for e in epochs])
     rate_hz = (len(epochs) - 1) / (t_emit[-1] - t_emit[0])
