@@ -6,7 +6,7 @@ six links' reads, the SYNC clock, the epoch deadline; the service's: one hand-of
 then a send to every WebSocket client, MQTT, the position log). In asyncio's own loop each wake-up
 runs `_run_once`, the selector's wrappers and a Handle per callback in Python, and its socket
 transports write in Python; uvloop (libuv, installed with uvicorn[standard], which picks it for a
-server it runs itself) does all of that in C. Measured side by side (bench/compare_event_loops.py,
+server it runs itself) does all of that in C. Measured side by side (bench/compare_serve_settings.py,
 docs/performance.md).
 
 What differs for the code on it: uvloop's timers keep milliseconds, so a `call_at` may run up to
