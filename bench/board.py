@@ -238,6 +238,8 @@ def measure(pid: int, base: str, seconds: float) -> dict:
         "position_complete_ms_p50": h1["inference"].get("position_complete_ms_p50"),
         "position_complete_ms_p99": h1["inference"].get("position_complete_ms_p99"),
         "positions_per_s": h1["positions"]["rate_hz"],
+        "sync_lateness_ms_p50": sf1["sync_lateness_ms_p50"],  # the last 2,048 SYNC rounds, from /health
+        "sync_lateness_ms_p99": sf1["sync_lateness_ms_p99"],
         "threads_cpu_ms_per_superframe": {name: round((sum(th1[name]) - sum(th0.get(name, (0.0, 0.0)))) * 1e3 / ms, 3)
                                           for name in th1 if sum(th1[name]) > sum(th0.get(name, (0.0, 0.0)))},
         "threads_system_ms_per_superframe": {name: round((th1[name][1] - th0.get(name, (0.0, 0.0))[1]) * 1e3 / ms, 3)

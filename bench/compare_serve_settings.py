@@ -31,7 +31,8 @@ from tests.support.procs import start_emulator, start_gateway, wait_for_position
 
 KEPT = ("cpu_fraction", "cpu_ms_per_superframe", "acquisition_cpu_ms_per_superframe", "consumers_cpu_ms_per_superframe",
         "threads_cpu_ms_per_superframe", "threads_system_ms_per_superframe", "superframes_per_s", "skipped_syncs",
-        "nodes_lost", "positions_per_s", "position_complete_ms_p50", "position_complete_ms_p99", "host_steal_fraction",
+        "nodes_lost", "positions_per_s", "position_complete_ms_p50", "position_complete_ms_p99", "sync_lateness_ms_p50",
+        "sync_lateness_ms_p99", "host_steal_fraction",
         "host_reference_ms")
 
 

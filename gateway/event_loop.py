@@ -11,8 +11,9 @@ docs/performance.md).
 
 What differs for the code on it: uvloop's timers keep milliseconds, so a `call_at` may run up to
 about a millisecond before its time on the monotonic clock (`runner.py` re-arms the epoch
-deadline's timer when it is early; a SYNC may leave up to a millisecond early, as asyncio's own
-leaves up to a millisecond late).
+deadline's timer when it is early). The SYNC clock sleeps to each deadline as before; measured,
+its SYNCs leave closer to it on uvloop (p50 0.4-0.5 ms late against 1.0-1.1 ms: asyncio's loop
+rounds an epoll timeout up to the next millisecond).
 
 `event_loop = "asyncio"` (`PCC_EVENT_LOOP`) keeps asyncio's own loop; "auto" (the default) falls
 back to it where uvloop is not installed (it is not on Windows).
