@@ -9,19 +9,22 @@ import pytest
 from pcc.firmware_protocol.emulator.mesh import EmulatedMesh
 from pcc.gateway.acquisition.runner import Acquisition
 from pcc.gateway.acquisition.settings import load_mesh_config
+from pcc.gateway.event_loop import loop_factory
 
 pytestmark = pytest.mark.realtime  # wall-clock rates and deadlines: `make test` runs it alone
 
 
 @pytest.mark.timeout(60)
-def test_acquisition_over_ptys():
+@pytest.mark.parametrize("event_loop", ["asyncio", "uvloop"])  # pcc serve's acquisition runs on uvloop's
+def test_acquisition_over_ptys(event_loop):
     with EmulatedMesh("office", "P0", seed=3) as mesh:
         paths = mesh.start_pty()
         assert all(p.startswith("/dev/") for p in paths)
         epochs = []
 
         async def run():
-            acq = Acquisition(load_mesh_config(node_urls=",".join(paths)), on_epoch=epochs.append)
+            acq = Acquisition(load_mesh_config(node_urls=",".join(paths)), on_epoch=epochs.append,
+                              loop_factory=loop_factory(event_loop))
             await acq.start()
             # the 2 s of 40 Hz start once every node runs: on a loaded CI machine the six handshakes
             # alone can take a few hundred milliseconds
