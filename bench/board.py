@@ -220,14 +220,17 @@ def measure(pid: int, base: str, seconds: float) -> dict:
     sf0, sf1 = h0["superframe"], h1["superframe"]
     wall = t1 - t0
     epochs = sf1["epochs"] - sf0["epochs"]
-    ms = max(epochs, 1)  # per superframe
+    n_sf = max(epochs, 1)
+    # each thread's (user, system) CPU over the window, the threads that ran in it
+    threads = {name: (u1 - u0, s1 - s0) for name, (u1, s1) in th1.items()
+               for u0, s0 in [th0.get(name, (0.0, 0.0))] if u1 + s1 > u0 + s0}
     acq_cpu = sf1.get("acquisition_cpu_s", 0.0) - sf0.get("acquisition_cpu_s", 0.0)
     lost = sum(n["lost_events"] for n in h1["nodes"]) - sum(n["lost_events"] for n in h0["nodes"])
     return {
         "wall_s": round(wall, 1),
         "cpu_fraction": round((c1 - c0) / wall, 4),
-        "cpu_ms_per_superframe": round((c1 - c0) * 1e3 / max(epochs, 1), 3),
-        "acquisition_cpu_ms_per_superframe": round(acq_cpu * 1e3 / max(epochs, 1), 3),
+        "cpu_ms_per_superframe": round((c1 - c0) * 1e3 / n_sf, 3),
+        "acquisition_cpu_ms_per_superframe": round(acq_cpu * 1e3 / n_sf, 3),
         "superframes_per_s": round(epochs / wall, 2),
         "superframes_lost_fraction": round(max(0.0, 1 - epochs / (wall * sf1["target_rate_hz"])), 5),
         "skipped_syncs": sf1["skipped_superframes"] - sf0["skipped_superframes"],
@@ -240,12 +243,10 @@ def measure(pid: int, base: str, seconds: float) -> dict:
         "positions_per_s": h1["positions"]["rate_hz"],
         "sync_lateness_ms_p50": sf1["sync_lateness_ms_p50"],  # the last 2,048 SYNC rounds, from /health
         "sync_lateness_ms_p99": sf1["sync_lateness_ms_p99"],
-        "threads_cpu_ms_per_superframe": {name: round((sum(th1[name]) - sum(th0.get(name, (0.0, 0.0)))) * 1e3 / ms, 3)
-                                          for name in th1 if sum(th1[name]) > sum(th0.get(name, (0.0, 0.0)))},
-        "threads_system_ms_per_superframe": {name: round((th1[name][1] - th0.get(name, (0.0, 0.0))[1]) * 1e3 / ms, 3)
-                                             for name in th1 if sum(th1[name]) > sum(th0.get(name, (0.0, 0.0)))},
+        "threads_cpu_ms_per_superframe": {name: round((u + s) * 1e3 / n_sf, 3) for name, (u, s) in threads.items()},
+        "threads_system_ms_per_superframe": {name: round(s * 1e3 / n_sf, 3) for name, (_, s) in threads.items()},
         "consumers_cpu_ms_per_superframe": round((sf1.get("consumers_cpu_s", 0.0) - sf0.get("consumers_cpu_s", 0.0))
-                                                 * 1e3 / max(epochs, 1), 3),
+                                                 * 1e3 / n_sf, 3),
         "loadavg": [la0, loadavg()],
         "host_steal_fraction": round((st1[0] - st0[0]) / max(1, st1[1] - st0[1]), 4),
         "host_reference_ms": [ref0, reference_ms()],  # before and after the window: the host's speed

@@ -46,5 +46,5 @@ def loop_factory(choice: EventLoopChoice = "auto") -> LoopFactory:
 
 
 def loop_name(loop: asyncio.AbstractEventLoop) -> str:
-    """"uvloop" or "asyncio": what a loop is (for /health and the log)."""
+    """"uvloop" or "asyncio": what a loop is (for `pcc serve`'s start-up line)."""
     return "uvloop" if type(loop).__module__.split(".")[0] == "uvloop" else "asyncio"

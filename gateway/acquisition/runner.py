@@ -296,11 +296,12 @@ class Acquisition:
             lateness[self.syncs_rounds % len(lateness)] = time.monotonic() - tick.deadline_monotonic
             self.syncs_rounds += 1
             frame = encode(Sync(superframe_seq=tick.seq, gateway_time_us=round(tick.t_unix * 1e6)))
-            self._deliver(self.ring.open(tick.seq, tick.t_unix, tick.deadline_monotonic + deadline_s))
+            epoch_deadline = tick.deadline_monotonic + deadline_s
+            self._deliver(self.ring.open(tick.seq, tick.t_unix, epoch_deadline))
             for s in self.sessions:
                 if s.send_sync(frame):
                     self.syncs_sent += 1
-            loop.call_at(tick.deadline_monotonic + deadline_s + 1e-4, self._poll_at, tick.deadline_monotonic + deadline_s)
+            loop.call_at(epoch_deadline + 1e-4, self._poll_at, epoch_deadline)
             self._poll()
             now = time.monotonic()
             for s in self.sessions:
